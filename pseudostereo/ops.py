@@ -1,0 +1,127 @@
+"""Python face of the render op: loads ``pseudostereo._C``, registers the fake kernel and autograd.
+
+``torch.ops.pseudostereo.render`` is defined in C++ (``csrc/render.cpp``) with CPU and CUDA kernels in
+``csrc/cpu`` and ``csrc/cuda``. Here we register, in Python as the PyTorch custom-op guide recommends:
+
+* a fake (meta) kernel, so ``torch.compile`` can trace the op without running it;
+* autograd: the backward is itself a registered op, ``torch.ops.pseudostereo.render_backward``.
+
+``render`` below is the user-facing wrapper returning a ``RenderOutput`` named tuple. When the compiled
+extension is missing (a source checkout that was not built), it falls back to ``pseudostereo.reference``
+with a warning that says why.
+"""
+from __future__ import annotations
+
+import warnings
+from typing import NamedTuple
+
+import torch
+
+from . import reference
+
+__all__ = ["render", "RenderOutput", "HAS_EXTENSION", "EXTENSION_ERROR", "extension_has_cuda"]
+
+try:
+    from . import _C  # noqa: F401  (importing registers the ops with the dispatcher)
+
+    HAS_EXTENSION = True
+    EXTENSION_ERROR: str | None = None
+except ImportError as exc:  # the fallback is announced, never silent (see render())
+    HAS_EXTENSION = False
+    EXTENSION_ERROR = f"{type(exc).__name__}: {exc}"
+
+
+class RenderOutput(NamedTuple):
+    """Result of :func:`render`.
+
+    Attributes:
+        image: [B, C, H, W], the image's dtype, target-aligned rendered view (holes filled).
+        disparity: [B, 1, H, W], the disparity's dtype, target-aligned disparity of the winners (filled).
+        hole: [B, 1, H, W] bool, target-aligned: no source landed here (before filling).
+        valid: [B, 1, H, W] bool, source-aligned: the source landed in bounds and won the z-buffer.
+    """
+
+    image: torch.Tensor
+    disparity: torch.Tensor
+    hole: torch.Tensor
+    valid: torch.Tensor
+
+
+def extension_has_cuda() -> bool:
+    """True when the compiled extension carries the CUDA kernel."""
+    return HAS_EXTENSION and torch._C._dispatch_has_kernel_for_dispatch_key(
+        "pseudostereo::render", "CUDA"
+    )
+
+
+if HAS_EXTENSION:
+
+    @torch.library.register_fake("pseudostereo::render")
+    def _render_fake(image, disparity, baseline, fill_iters):
+        b, c, h, w = image.shape
+        return (
+            image.new_empty((b, c, h, w)),
+            disparity.new_empty((b, 1, h, w)),
+            image.new_empty((b, 1, h, w), dtype=torch.bool),
+            image.new_empty((b, 1, h, w), dtype=torch.bool),
+        )
+
+    @torch.library.register_fake("pseudostereo::render_backward")
+    def _render_backward_fake(grad_image, grad_disparity, disparity, hole, valid, baseline, fill_iters):
+        return grad_image.new_empty(grad_image.shape), grad_disparity.new_empty(grad_disparity.shape)
+
+    def _setup_context(ctx, inputs, output):
+        _image, disparity, baseline, fill_iters = inputs
+        _rendered, _rdisp, hole, valid = output
+        ctx.save_for_backward(disparity, hole, valid)
+        ctx.baseline = baseline
+        ctx.fill_iters = fill_iters
+
+    def _backward(ctx, grad_rendered, grad_rdisp, _grad_hole, _grad_valid):
+        disparity, hole, valid = ctx.saved_tensors
+        b, _, h, w = hole.shape
+        if grad_rendered is None:  # only rendered_disparity was used downstream
+            grad_rendered = disparity.new_zeros((b, 0, h, w))
+        if grad_rdisp is None:
+            grad_rdisp = torch.zeros_like(disparity)
+        grad_image, grad_disparity = torch.ops.pseudostereo.render_backward(
+            grad_rendered, grad_rdisp, disparity, hole, valid, ctx.baseline, ctx.fill_iters
+        )
+        if grad_image.shape[1] == 0 and ctx.needs_input_grad[0]:
+            grad_image = None  # autograd treats None as zeros of the image's shape
+        return grad_image, grad_disparity, None, None
+
+    torch.library.register_autograd("pseudostereo::render", _backward, setup_context=_setup_context)
+
+
+_warned = False
+
+
+def render(
+    image: torch.Tensor, disparity: torch.Tensor, baseline: float = 1.0, fill_iters: int = 4
+) -> RenderOutput:
+    """Forward-splat ``image`` with its own ``disparity`` into the view ``baseline`` baselines to the right.
+
+    Args:
+        image: [B, C, H, W] floating (float16/bfloat16/float32/float64), source view.
+        disparity: [B, 1, H, W] floating, source-aligned disparity in pixels (positive for the left view).
+        baseline: +1.0 synthesises the view one baseline to the right (the right view from the left
+            image), -1.0 one baseline to the left; fractional values scale the shift.
+        fill_iters: hole-filling passes (0 leaves holes at 0).
+
+    Returns:
+        :class:`RenderOutput` ``(image, disparity, hole, valid)``; see docs/render.md for the exact rules.
+    """
+    reference.check_render_args(image, disparity, baseline, fill_iters)
+    if HAS_EXTENSION:
+        return RenderOutput(*torch.ops.pseudostereo.render(image, disparity, float(baseline), int(fill_iters)))
+    global _warned
+    if not _warned:
+        warnings.warn(
+            "pseudostereo._C is not built; using the pure-PyTorch reference render "
+            f"({EXTENSION_ERROR}). Build with `pip install --no-build-isolation .`.",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        _warned = True
+    return RenderOutput(*reference.render(image, disparity, float(baseline), int(fill_iters)))
