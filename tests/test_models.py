@@ -1,0 +1,159 @@
+"""Tests of the backbone zoo, parametrised over the registry: a model is tested by being registered."""
+from __future__ import annotations
+
+import fnmatch
+
+import pytest
+import torch
+
+from pseudostereo.models import count_parameters, create_model, list_models, load_weights
+
+# Per-variant keyword arguments that keep CPU tests fast (fewer recurrent iterations); patterns match names.
+FAST_KWARGS = {
+    "monster*": dict(iters=2),
+    "gmstereo*": dict(),
+}
+MODELS = list_models()
+
+
+def _build(name: str, **kw) -> torch.nn.Module:
+    kwargs = {}
+    for pattern, extra in FAST_KWARGS.items():
+        if fnmatch.fnmatchcase(name, pattern):
+            kwargs.update(extra)
+    kwargs.update(kw)
+    torch.manual_seed(0)
+    return create_model(name, **kwargs)
+
+
+def _pair(b=1, h=64, w=128, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    left = torch.rand(b, 3, h, w, generator=g)
+    # a right view shifted by 4 px, so the pair is a plausible stereo pair
+    right = torch.roll(left, shifts=-4, dims=3)
+    return left, right
+
+
+def test_registry_lists_every_family():
+    for family in ("tiny",):
+        assert list_models(family), f"no model registered for {family}"
+    assert list_models("tiny") == ["tiny"]
+    assert list_models("no_such_model*") == []
+
+
+def test_unknown_model_and_kwarg_raise_clear_errors():
+    with pytest.raises(ValueError, match="unknown model 'nope'"):
+        create_model("nope")
+    with pytest.raises(TypeError, match="not_a_field"):
+        create_model("tiny", not_a_field=1)
+    with pytest.raises(ValueError, match="max_disp"):
+        create_model("tiny", max_disp=30)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_eval_forward_shape_finite_nonnegative(name):
+    model = _build(name).eval()
+    assert isinstance(model.max_disp, int) and model.max_disp > 0
+    assert isinstance(model.size_multiple, int) and model.size_multiple > 0
+    left, right = _pair(b=2)
+    with torch.no_grad():
+        disp = model(left, right)
+    assert disp.shape == (2, 1, 64, 128)
+    assert disp.dtype == torch.float32
+    assert torch.isfinite(disp).all()
+    assert (disp >= 0).all()
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_train_mode_returns_full_res_list_and_every_parameter_gets_gradient(name):
+    model = _build(name).train()
+    left, right = _pair()
+    preds = model(left, right)
+    assert isinstance(preds, list) and len(preds) >= 1
+    for p in preds:
+        assert p.shape == (1, 1, 64, 128)
+        assert torch.isfinite(p).all()
+    loss = sum(p.mean() for p in preds)
+    loss.backward()
+    no_grad = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
+    assert not no_grad, f"parameters without gradient: {no_grad[:10]}"
+    zero = [n for n, p in model.named_parameters() if p.grad is not None and not torch.isfinite(p.grad).all()]
+    assert not zero, f"non-finite gradients: {zero[:10]}"
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_eval_returns_final_train_prediction(name):
+    """Eval output = the last train prediction (same weights; BatchNorm in eval for both)."""
+    model = _build(name).eval()
+    left, right = _pair()
+    with torch.no_grad():
+        final = model(left, right)
+        # train-mode list with BatchNorm statistics frozen: switch only the flag the models read
+        model.train()
+        for m in model.modules():
+            if isinstance(m, torch.nn.modules.batchnorm._BatchNorm) or isinstance(m, torch.nn.Dropout):
+                m.eval()
+        preds = model(left, right)
+    torch.testing.assert_close(final, preds[-1].clamp(min=0), rtol=1e-4, atol=1e-3)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_state_dict_round_trip(name, tmp_path):
+    model = _build(name).eval()
+    path = tmp_path / "w.pt"
+    torch.save({"state_dict": {"module." + k: v for k, v in model.state_dict().items()}}, path)
+    torch.manual_seed(123)
+    other = create_model(name, **{k: v for p, kw in FAST_KWARGS.items() if fnmatch.fnmatchcase(name, p) for k, v in kw.items()})
+    report = load_weights(other, path)
+    assert report == {"missing": [], "unexpected": []}
+    other.eval()
+    left, right = _pair()
+    with torch.no_grad():
+        torch.testing.assert_close(other(left, right), model(left, right))
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_odd_input_size_is_padded_and_cropped(name):
+    model = _build(name).eval()
+    left, right = _pair(h=45, w=83)
+    with torch.no_grad():
+        disp = model(left, right)
+    assert disp.shape == (1, 1, 45, 83)
+    assert torch.isfinite(disp).all()
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_bad_inputs_raise_clear_errors(name):
+    model = _build(name).eval()
+    left, right = _pair()
+    with pytest.raises(ValueError, match=r"left must have shape \[B, 3, H, W\]"):
+        model(left[:, :1], right)
+    with pytest.raises(ValueError, match=r"right must have shape \[B, 3, H, W\]"):
+        model(left, right[0])
+    with pytest.raises(ValueError, match="same shape"):
+        model(left, right[..., :-8])
+    with pytest.raises(ValueError, match="floating-point"):
+        model((left * 255).to(torch.uint8), right)
+
+
+def test_tiny_budget():
+    assert count_parameters(create_model("tiny")) <= 500_000
+
+
+def test_load_weights_errors_name_the_file(tmp_path):
+    model = create_model("tiny")
+    missing = tmp_path / "absent.pt"
+    with pytest.raises(FileNotFoundError, match="absent.pt"):
+        load_weights(model, missing)
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"not a torch file")
+    with pytest.raises(ValueError, match="corrupt.pt"):
+        load_weights(model, corrupt)
+    partial = tmp_path / "partial.pt"
+    sd = model.state_dict()
+    sd.pop(next(iter(sd)))
+    torch.save(sd, partial)
+    with pytest.raises(ValueError, match="partial.pt.*1 missing"):
+        load_weights(model, partial)
+    report = load_weights(model, partial, strict=False)
+    assert len(report["missing"]) == 1
