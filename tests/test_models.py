@@ -157,3 +157,21 @@ def test_load_weights_errors_name_the_file(tmp_path):
         load_weights(model, partial)
     report = load_weights(model, partial, strict=False)
     assert len(report["missing"]) == 1
+
+
+def test_psmnet_parameter_count_matches_paper():
+    n = count_parameters(create_model("psmnet"))
+    assert abs(n - 5.2e6) / 5.2e6 < 0.02, n
+
+
+def test_psmnet_uses_official_key_layout():
+    keys = set(create_model("psmnet").state_dict())
+    for k in (
+        "feature_extraction.firstconv.0.0.weight",
+        "feature_extraction.layer2.0.downsample.0.weight",
+        "feature_extraction.branch1.1.0.weight",
+        "feature_extraction.lastconv.2.weight",
+        "dres2.conv5.0.weight",
+        "classif3.2.weight",
+    ):
+        assert k in keys, k
