@@ -175,3 +175,41 @@ def test_psmnet_uses_official_key_layout():
         "classif3.2.weight",
     ):
         assert k in keys, k
+
+
+def test_bench_models_runs_on_cpu(tmp_path):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_models.py"
+    spec = importlib.util.spec_from_file_location("bench_models", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "b.json"
+    rc = bench.main(["--device", "cpu", "--models", "tiny", "--batch", "1", "--height", "32", "--width", "64",
+                     "--warmup", "0", "--iters", "1", "--json", str(out)])
+    assert rc == 0
+    result = json.loads(out.read_text())
+    assert [(r["model"], r["precision"], r["status"]) for r in result["rows"]] == [("tiny", "fp32", "ok"), ("tiny", "bf16", "ok")]
+    assert result["rows"][0]["params"] == count_parameters(create_model("tiny"))
+    assert result["rows"][0]["fwd_bwd_ms"] > 0
+
+
+def test_bench_synthetic_pair_is_consistent():
+    """The NaN check's synthetic right view, warped with the true disparity, reproduces the left view."""
+    import importlib.util
+    from pathlib import Path
+
+    from pseudostereo.models.layers import warp_right_to_left
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_models.py"
+    spec = importlib.util.spec_from_file_location("bench_models", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    gen = torch.Generator().manual_seed(0)
+    left, right = bench.synthetic_pair(1, 64, 256, torch.device("cpu"), gen)
+    assert left.shape == right.shape == (1, 3, 64, 256)
+    # background-only rows (outside the box): disparity is constant; find it by brute force
+    errs = [(warp_right_to_left(right, torch.full((1, 1, 64, 256), float(d)))[..., :8, 60:] - left[..., :8, 60:]).abs().mean() for d in range(0, 60)]
+    assert min(errs) < 0.05
