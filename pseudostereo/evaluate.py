@@ -117,7 +117,9 @@ def read_prediction(path) -> tuple[np.ndarray, np.ndarray]:
             d = np.load(p, allow_pickle=False)
         except (OSError, ValueError) as exc:
             raise ValueError(f"{p}: not a readable .npy array ({exc})") from None
-        d = np.squeeze(np.asarray(d, dtype=np.float32))
+        d = np.asarray(d, dtype=np.float32)
+        while d.ndim > 2 and d.shape[0] == 1:  # [1, H, W] or [1, 1, H, W]
+            d = d[0]
         if d.ndim != 2:
             raise ValueError(f"{p}: a prediction must be one [H, W] map, got shape {d.shape}")
     else:
