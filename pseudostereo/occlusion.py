@@ -155,9 +155,9 @@ def measure_synthetic(n: int = 50, seed: int = 12345, size=(256, 512), taus=(0.5
         ``{"strict": {...}, "tolerant_tau=1.0": {...}, ...}`` with IoU of the occluded sets, precision,
         recall, false-positive rates on all visible and on visible slanted pixels.
     """
-    from .data import build_dataset  # the data package is needed only for this measurement
+    from .data.synthetic import SyntheticStereo  # needed only for this measurement
 
-    ds = build_dataset("synthetic", n=n, seed=seed, size=tuple(size))
+    ds = SyntheticStereo(n=n, seed=seed, size=tuple(size))
     variants = [("strict", 0.0)] + [("tolerant", float(t)) for t in taus]
     totals: dict[str, dict] = {}
     for i in range(len(ds)):
