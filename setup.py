@@ -45,7 +45,7 @@ def _want_cuda() -> bool:
 def extensions():
     use_cuda = _want_cuda()
     sources = [os.path.join("csrc", "render.cpp")] + sorted(glob.glob(os.path.join("csrc", "cpu", "*.cpp")))
-    cxx = ["-O3", "-std=c++17", "-ffp-contract=off", "-fdiagnostics-color=always"]
+    cxx = ["-O3", "-ffp-contract=off"]
     define_macros = [("Py_LIMITED_API", "0x030A0000")]
     extra = {"cxx": cxx}
     ext_cls = cpp_extension.CppExtension
@@ -54,7 +54,7 @@ def extensions():
             # without a visible GPU torch cannot guess the architecture; Hopper plus PTX for newer cards
             os.environ["TORCH_CUDA_ARCH_LIST"] = "9.0+PTX"
         sources += sorted(glob.glob(os.path.join("csrc", "cuda", "*.cu")))
-        extra["nvcc"] = ["-O3", "-std=c++17", "--fmad=false", "-lineinfo"]
+        extra["nvcc"] = ["-O3", "--fmad=false", "-lineinfo"]
         define_macros.append(("PSEUDOSTEREO_WITH_CUDA", None))
         ext_cls = cpp_extension.CUDAExtension
     print(f"pseudostereo: building _C with CUDA={'yes' if use_cuda else 'no'}", flush=True)

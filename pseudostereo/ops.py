@@ -57,7 +57,7 @@ def extension_has_cuda() -> bool:
 if HAS_EXTENSION:
 
     @torch.library.register_fake("pseudostereo::render")
-    def _render_fake(image, disparity, baseline, fill_iters):
+    def _render_fake(image, disparity, baseline=1.0, fill_iters=4):
         b, c, h, w = image.shape
         return (
             image.new_empty((b, c, h, w)),
@@ -114,6 +114,13 @@ def render(
     """
     reference.check_render_args(image, disparity, baseline, fill_iters)
     if HAS_EXTENSION:
+        if image.device.type not in ("cpu", "cuda"):
+            raise ValueError(f"image is on {image.device}; the render op supports cpu and cuda tensors")
+        if image.device.type == "cuda" and not extension_has_cuda():
+            raise RuntimeError(
+                "image is a CUDA tensor but pseudostereo._C was built without its CUDA kernel; rebuild where "
+                "nvcc is found (see README), or use pseudostereo.reference.render"
+            )
         return RenderOutput(*torch.ops.pseudostereo.render(image, disparity, float(baseline), int(fill_iters)))
     global _warned
     if not _warned:

@@ -149,7 +149,7 @@ def render(image: torch.Tensor, disparity: torch.Tensor, baseline: float = 1.0, 
     check_render_args(image, disparity, baseline, fill_iters)
     b, c, h, w = image.shape
     dev = image.device
-    if image.numel() == 0 or disparity.numel() == 0:
+    if disparity.numel() == 0:
         return (
             torch.zeros_like(image, memory_format=torch.contiguous_format),
             torch.zeros_like(disparity, memory_format=torch.contiguous_format),
@@ -172,6 +172,7 @@ def render(image: torch.Tensor, disparity: torch.Tensor, baseline: float = 1.0, 
     rdisp = torch.gather(disparity, 3, winner)
     rdisp = torch.where(hole, torch.zeros((), dtype=disparity.dtype, device=dev), rdisp)
 
-    rendered = _fill(rendered, hole, image, fill_iters)
+    if c > 0:
+        rendered = _fill(rendered, hole, image, fill_iters)
     rdisp = _fill(rdisp, hole, disparity, fill_iters)
     return rendered.contiguous(), rdisp.contiguous(), hole, valid

@@ -1,0 +1,274 @@
+// CUDA kernels of pseudostereo::render and pseudostereo::render_backward.
+//
+// Forward:
+//   1. splat_rows_kernel: one block per image row. The row's z-buffer (W uint64 keys) lives in shared
+//      memory (global scratch when W*8 bytes exceed the block's shared-memory limit); sources atomicMax
+//      their key into it, then the block resolves every target (gathers the winner's channels and
+//      disparity), writes hole/valid and the initial level map (0 landed, kUnfilled hole). No global atomics,
+//      no memset.
+//   2. fill_pass_kernel (k = 1..F): an unfilled pixel with a neighbour of level < k takes their mean and
+//      becomes level k. The level map is updated in place: a neighbour written in the same pass reads as
+//      kUnfilled or k, never < k, so the result does not depend on timing. The last pass copies the source
+//      into pixels that are still unfilled.
+// Backward (deterministic, gathers only):
+//   1. level_kernel: levels from the hole mask (chessboard distance, capped), the forward's levels exactly.
+//   2. fill_backward_kernel (k = F..1): transposed hole filling into an fp32/fp64 scratch buffer.
+//   3. gather_backward_kernel: each winning source pixel gathers the gradient of its target.
+#include <ATen/ATen.h>
+#include <ATen/Dispatch.h>
+#include <ATen/OpMathType.h>
+#include <ATen/cuda/CUDAContext.h>
+#include <c10/cuda/CUDAException.h>
+#include <c10/cuda/CUDAGuard.h>
+#include <torch/library.h>
+
+#include <tuple>
+
+#include "render_checks.h"
+#include "render_common.h"
+
+namespace pseudostereo {
+namespace {
+
+constexpr int kThreads = 256;
+
+inline int64_t blocks_for(int64_t n, int threads = kThreads) {
+  // grid-stride loops cover the rest; 1<<20 blocks keeps every launch within limits for any size
+  return std::max<int64_t>(1, std::min<int64_t>((n + threads - 1) / threads, int64_t(1) << 20));
+}
+
+template <typename img_t, typename disp_t>
+__global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
+                                  img_t* __restrict__ out, disp_t* __restrict__ rdisp, bool* __restrict__ hole,
+                                  bool* __restrict__ valid, uint8_t* __restrict__ level,
+                                  unsigned long long* __restrict__ gkeys, int64_t rows, int64_t C, int64_t H,
+                                  int64_t W, float baseline) {
+  extern __shared__ unsigned long long smem_keys[];
+  const int64_t HW = H * W;
+  for (int64_t r = blockIdx.x; r < rows; r += gridDim.x) {
+    unsigned long long* keys = gkeys ? gkeys + r * W : smem_keys;
+    const int64_t b = r / H, y = r - b * H;
+    const disp_t* drow = disp + r * W;
+    for (int64_t t = threadIdx.x; t < W; t += blockDim.x) keys[t] = 0ull;
+    __syncthreads();
+    for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
+      const float d = static_cast<float>(drow[x]);
+      const int64_t t = target_column(x, baseline, d, W);
+      if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d, x)));
+    }
+    __syncthreads();
+    const img_t* irow = image + b * C * HW + y * W;
+    img_t* orow = out + b * C * HW + y * W;
+    for (int64_t t = threadIdx.x; t < W; t += blockDim.x) {
+      const unsigned long long key = keys[t];
+      if (key == 0ull) {
+        hole[r * W + t] = true;
+        level[r * W + t] = kUnfilled;
+        rdisp[r * W + t] = disp_t(0);
+        for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = img_t(0);
+      } else {
+        const int64_t xs = key_source(key);
+        hole[r * W + t] = false;
+        level[r * W + t] = 0;
+        rdisp[r * W + t] = drow[xs];
+        for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = irow[c * HW + xs];
+      }
+    }
+    for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
+      const float d = static_cast<float>(drow[x]);
+      const int64_t t = target_column(x, baseline, d, W);
+      valid[r * W + x] = t >= 0 && keys[t] == static_cast<unsigned long long>(zkey(d, x));
+    }
+    __syncthreads();  // the next row reuses the shared keys
+  }
+}
+
+template <typename img_t, typename disp_t>
+__global__ void fill_pass_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
+                                 img_t* __restrict__ out, disp_t* __restrict__ rdisp, uint8_t* level, int64_t N,
+                                 int64_t C, int64_t H, int64_t W, int k, bool last) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    uint8_t* lev = level + (i / HW) * HW;
+    const int64_t p = i % HW;
+    if (lev[p] != kUnfilled) continue;
+    const int64_t b = i / HW, y = p / W, x = p - y * W;
+    const uint32_t m = neighbours_below(lev, H, W, y, x, k);
+    if (m != 0) {
+      fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
+      fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
+      lev[p] = static_cast<uint8_t>(k);
+    } else if (last) {
+      copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
+      copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
+    }
+  }
+}
+
+__global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ level, int64_t N, int64_t H,
+                             int64_t W, int F) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+    level[i] = fill_level(hole + b * HW, H, W, y, x, F);
+  }
+}
+
+template <typename img_t, typename disp_t>
+__global__ void fill_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                                     at::opmath_type<img_t>* extra, at::opmath_type<disp_t>* extra_d,
+                                     const uint8_t* __restrict__ level, int64_t N, int64_t C, int64_t H, int64_t W,
+                                     int k, int F) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    const int64_t b = i / HW, p = i - b * HW;
+    const uint8_t* lev = level + b * HW;
+    if (lev[p] != k - 1) continue;
+    const int64_t y = p / W, x = p - y * W;
+    fill_backward_pixel<img_t, at::opmath_type<img_t>>(grad + b * C * HW, extra + b * C * HW, C, HW, lev, H, W, y,
+                                                       x, k, F);
+    fill_backward_pixel<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, extra_d + b * HW, 1, HW, lev, H, W, y, x,
+                                                         k, F);
+  }
+}
+
+template <typename img_t, typename disp_t>
+__global__ void gather_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                                       const at::opmath_type<img_t>* extra, const at::opmath_type<disp_t>* extra_d,
+                                       const disp_t* __restrict__ disp, const bool* __restrict__ valid,
+                                       const uint8_t* __restrict__ level, img_t* __restrict__ gimg,
+                                       disp_t* __restrict__ gdisp, int64_t N, int64_t C, int64_t H, int64_t W,
+                                       float baseline, int F) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+    const int64_t t = valid[i] ? target_column(x, baseline, static_cast<float>(disp[i]), W) : -1;
+    const uint8_t* lev = level + b * HW;
+    gather_backward_pixel<img_t, at::opmath_type<img_t>>(grad + b * C * HW, extra + b * C * HW, gimg + b * C * HW,
+                                                         C, HW, lev, H, W, y, x, t, F);
+    gather_backward_pixel<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, extra_d + b * HW, gdisp + b * HW, 1,
+                                                           HW, lev, H, W, y, x, t, F);
+  }
+}
+
+std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at::Tensor& image_in,
+                                                                       const at::Tensor& disparity_in,
+                                                                       double baseline, int64_t fill_iters) {
+  check_render_inputs(image_in, disparity_in, baseline, fill_iters);
+  TORCH_CHECK(image_in.is_cuda(), "image must be a CUDA tensor for the CUDA kernel");
+  const c10::cuda::CUDAGuard guard(image_in.device());
+  const at::Tensor image = image_in.contiguous();
+  const at::Tensor disparity = disparity_in.contiguous();
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  at::Tensor out = at::empty({B, C, H, W}, image.options());
+  at::Tensor rdisp = at::empty({B, 1, H, W}, disparity.options());
+  at::Tensor hole = at::empty({B, 1, H, W}, image.options().dtype(at::kBool));
+  at::Tensor valid = at::empty({B, 1, H, W}, image.options().dtype(at::kBool));
+  const int64_t N = B * H * W;
+  if (N == 0) return {out, rdisp, hole, valid};
+  const int F = effective_fill_iters(fill_iters, H, W);
+  at::Tensor level = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
+  cudaStream_t stream = at::cuda::getCurrentCUDAStream();
+
+  // Row z-buffer in shared memory when it fits the block's opt-in limit, else in global scratch.
+  const cudaDeviceProp* prop = at::cuda::getCurrentDeviceProperties();
+  const size_t row_bytes = static_cast<size_t>(W) * sizeof(unsigned long long);
+  const bool use_smem = row_bytes <= prop->sharedMemPerBlockOptin;
+  at::Tensor scratch;
+  if (!use_smem) scratch = at::empty({B * H * W}, image.options().dtype(at::kLong));
+  const int64_t rows = B * H;
+  const int threads = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
+  const int64_t grid_rows = std::min<int64_t>(rows, int64_t(1) << 20);
+
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "render_cuda_image", [&] {
+    using img_t = scalar_t;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_cuda_disp", [&] {
+      using disp_t = scalar_t;
+      auto kernel = splat_rows_kernel<img_t, disp_t>;
+      const size_t smem = use_smem ? row_bytes : 0;
+      if (smem > 48 * 1024)
+        C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize,
+                                            static_cast<int>(smem)));
+      kernel<<<grid_rows, threads, smem, stream>>>(
+          image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+          hole.data_ptr<bool>(), valid.data_ptr<bool>(), level.data_ptr<uint8_t>(),
+          use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), rows, C, H, W,
+          static_cast<float>(baseline));
+      C10_CUDA_KERNEL_LAUNCH_CHECK();
+      for (int k = 1; k <= F; ++k) {
+        fill_pass_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
+            image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
+            rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), N, C, H, W, k, k == F);
+        C10_CUDA_KERNEL_LAUNCH_CHECK();
+      }
+    });
+  });
+  return {out, rdisp, hole, valid};
+}
+
+std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_rendered_in,
+                                                        const at::Tensor& grad_rdisp_in,
+                                                        const at::Tensor& disparity_in, const at::Tensor& hole_in,
+                                                        const at::Tensor& valid_in, double baseline,
+                                                        int64_t fill_iters) {
+  check_render_backward_inputs(grad_rendered_in, grad_rdisp_in, disparity_in, hole_in, valid_in, fill_iters);
+  const c10::cuda::CUDAGuard guard(disparity_in.device());
+  const at::Tensor grad = grad_rendered_in.contiguous();
+  const at::Tensor grad_d = grad_rdisp_in.contiguous();
+  const at::Tensor disparity = disparity_in.contiguous();
+  const at::Tensor hole = hole_in.contiguous();
+  const at::Tensor valid = valid_in.contiguous();
+  const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
+  at::Tensor gimg = at::empty({B, C, H, W}, grad.options());
+  at::Tensor gdisp = at::empty({B, 1, H, W}, grad_d.options());
+  const int64_t N = B * H * W;
+  if (N == 0) return {gimg, gdisp};
+  const int F = effective_fill_iters(fill_iters, H, W);
+  cudaStream_t stream = at::cuda::getCurrentCUDAStream();
+  at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(), N, H, W,
+                                                        F);
+  C10_CUDA_KERNEL_LAUNCH_CHECK();
+
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "render_backward_cuda_image", [&] {
+    using img_t = scalar_t;
+    using img_acc = at::opmath_type<img_t>;
+    AT_DISPATCH_FLOATING_TYPES_AND2(
+        at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_backward_cuda_disp", [&] {
+          using disp_t = scalar_t;
+          using disp_acc = at::opmath_type<disp_t>;
+          TORCH_CHECK(grad_d.scalar_type() == disparity.scalar_type(),
+                      "grad_rendered_disparity must have the disparity's dtype ", disparity.scalar_type());
+          // Only entries that a pass writes are ever read, so the scratch needs no initialisation.
+          at::Tensor e_img;
+          at::Tensor e_disp;
+          if (F > 0) {
+            e_img = at::empty({B, C, H, W}, grad.options().dtype(c10::CppTypeToScalarType<img_acc>::value));
+            e_disp = at::empty({B, 1, H, W}, grad.options().dtype(c10::CppTypeToScalarType<disp_acc>::value));
+          }
+          img_acc* e_p = F > 0 ? e_img.data_ptr<img_acc>() : nullptr;
+          disp_acc* ed_p = F > 0 ? e_disp.data_ptr<disp_acc>() : nullptr;
+          for (int k = F; k >= 1; --k) {
+            fill_backward_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
+                grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(), N, C, H,
+                W, k, F);
+            C10_CUDA_KERNEL_LAUNCH_CHECK();
+          }
+          gather_backward_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
+              grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, disparity.data_ptr<disp_t>(),
+              valid.data_ptr<bool>(), level.data_ptr<uint8_t>(), gimg.data_ptr<img_t>(), gdisp.data_ptr<disp_t>(),
+              N, C, H, W, static_cast<float>(baseline), F);
+          C10_CUDA_KERNEL_LAUNCH_CHECK();
+        });
+  });
+  return {gimg, gdisp};
+}
+
+}  // namespace
+
+TORCH_LIBRARY_IMPL(pseudostereo, CUDA, m) {
+  m.impl("render", &render_cuda);
+  m.impl("render_backward", &render_backward_cuda);
+}
+
+}  // namespace pseudostereo

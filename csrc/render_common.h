@@ -1,0 +1,226 @@
+// Per-pixel pieces of the render op shared by the CPU (csrc/cpu) and CUDA (csrc/cuda) kernels.
+//
+// render(image [B,C,H,W], disparity [B,1,H,W], baseline, fill_iters)
+//   -> rendered [B,C,H,W] (image dtype, target-aligned), rendered_disparity [B,1,H,W] (disparity dtype,
+//      target-aligned), hole [B,1,H,W] bool (target-aligned), valid [B,1,H,W] bool (source-aligned).
+//
+// * source pixel x with finite disparity d moves to t = floor((x - baseline*d) + 0.5), every step rounded to
+//   float32 (both backends are compiled without floating-point contraction, so no fused multiply-add);
+// * z-buffer key = (order-preserving bits of float32 d) << 32 | ~x: the largest disparity wins, then the
+//   smallest x. Key 0 means "nothing landed" (every finite d maps to a key > 0);
+// * fill level of a target pixel = chessboard distance to the nearest landed pixel (0 = landed), capped:
+//   kUnfilled when it exceeds fill_iters. Pass k of the hole filling sets every level-k pixel to the mean of
+//   its level-(k-1) neighbours (neighbour levels differ by at most 1, so these are exactly its neighbours that
+//   were filled before pass k). Pixels left unfilled take the source pixel at the same location.
+// * backward: the op is linear in image and disparity once the winners are fixed; the transposed hole
+//   filling runs the passes in reverse as gathers (no atomics), then each winning source gathers its target.
+//
+// All tensors are contiguous; the plane of batch b starts at b*H*W (masks, disparity) or (b*C+c)*H*W.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+
+#if defined(__CUDACC__)
+#define PS_HD __host__ __device__ __forceinline__
+#define PS_UNROLL _Pragma("unroll")
+#else
+#define PS_HD inline
+#define PS_UNROLL
+#endif
+
+namespace pseudostereo {
+
+constexpr uint8_t kUnfilled = 255;
+// Largest number of fill passes representable in the uint8 level map (255 = unfilled).
+constexpr int kMaxFillIters = 254;
+
+// The 8 neighbours, in a fixed order.
+#if defined(__CUDACC__)
+__host__ __device__
+#endif
+constexpr int kNbDy[8] = {-1, -1, -1, 0, 0, 1, 1, 1};
+#if defined(__CUDACC__)
+__host__ __device__
+#endif
+constexpr int kNbDx[8] = {-1, 0, 1, -1, 1, -1, 0, 1};
+
+PS_HD uint32_t float_bits(float v) {
+#if defined(__CUDA_ARCH__)
+  return __float_as_uint(v);
+#else
+  uint32_t u;
+  std::memcpy(&u, &v, sizeof(u));
+  return u;
+#endif
+}
+
+// Target column of source column x, or -1 when the pixel is dropped (non-finite or out of [0, W)).
+// floor(v) lies in [0, W) exactly when v does (W is an integer), and for v >= 0 the integer conversion is the
+// floor; the comparisons are done in float before any cast ((int)NaN is undefined). Needs W <= 2^24.
+PS_HD int64_t target_column(int64_t x, float baseline, float d, int64_t W) {
+  const float shift = baseline * d;
+  const float v = (static_cast<float>(x) - shift) + 0.5f;
+  if (!(v >= 0.0f) || !(v < static_cast<float>(W))) return -1;  // also true for NaN
+  return static_cast<int64_t>(v);
+}
+
+// Order-preserving map of a float32 to uint32; -0 is mapped like +0.
+PS_HD uint32_t orderable(float d) {
+  const uint32_t u = float_bits(d + 0.0f);
+  return (u & 0x80000000u) ? ~u : (u | 0x80000000u);
+}
+
+PS_HD uint64_t zkey(float d, int64_t x) {
+  return (static_cast<uint64_t>(orderable(d)) << 32) | static_cast<uint64_t>(~static_cast<uint32_t>(x));
+}
+
+PS_HD int64_t key_source(uint64_t key) {
+  return static_cast<int64_t>(~static_cast<uint32_t>(key & 0xffffffffull));
+}
+
+// Chessboard distance from (y, x) to the nearest non-hole pixel of the plane, or kUnfilled beyond F.
+PS_HD uint8_t fill_level(const bool* hole, int64_t H, int64_t W, int64_t y, int64_t x, int F) {
+  if (!hole[y * W + x]) return 0;
+  for (int r = 1; r <= F; ++r) {
+    const int64_t y0 = y - r, y1 = y + r, x0 = x - r, x1 = x + r;
+    const int64_t xa = x0 < 0 ? 0 : x0, xb = x1 >= W ? W - 1 : x1;
+    const int64_t ya = y0 < 0 ? 0 : y0, yb = y1 >= H ? H - 1 : y1;
+    if (y0 >= 0)
+      for (int64_t xx = xa; xx <= xb; ++xx)
+        if (!hole[y0 * W + xx]) return static_cast<uint8_t>(r);
+    if (y1 < H)
+      for (int64_t xx = xa; xx <= xb; ++xx)
+        if (!hole[y1 * W + xx]) return static_cast<uint8_t>(r);
+    if (x0 >= 0)
+      for (int64_t yy = ya; yy <= yb; ++yy)
+        if (!hole[yy * W + x0]) return static_cast<uint8_t>(r);
+    if (x1 < W)
+      for (int64_t yy = ya; yy <= yb; ++yy)
+        if (!hole[yy * W + x1]) return static_cast<uint8_t>(r);
+    if (y0 < 0 && y1 >= H && x0 < 0 && x1 >= W) break;  // the ring has left the image on every side
+  }
+  return kUnfilled;
+}
+
+// Bit i set when neighbour i of (y, x) is inside the plane and has the given level.
+PS_HD uint32_t neighbours_with_level(const uint8_t* level, int64_t H, int64_t W, int64_t y, int64_t x,
+                                     uint8_t want) {
+  uint32_t mask = 0;
+PS_UNROLL
+  for (int i = 0; i < 8; ++i) {
+    const int64_t yy = y + kNbDy[i], xx = x + kNbDx[i];
+    if (yy >= 0 && yy < H && xx >= 0 && xx < W && level[yy * W + xx] == want) mask |= (1u << i);
+  }
+  return mask;
+}
+
+PS_HD int popcount8(uint32_t m) {
+  int n = 0;
+PS_UNROLL
+  for (int i = 0; i < 8; ++i) n += (m >> i) & 1u;
+  return n;
+}
+
+// Bit i set when neighbour i of (y, x) is inside the plane and its level is below `k` (filled before pass k).
+PS_HD uint32_t neighbours_below(const uint8_t* level, int64_t H, int64_t W, int64_t y, int64_t x, int k) {
+  uint32_t mask = 0;
+  PS_UNROLL
+  for (int i = 0; i < 8; ++i) {
+    const int64_t yy = y + kNbDy[i], xx = x + kNbDx[i];
+    if (yy >= 0 && yy < H && xx >= 0 && xx < W && level[yy * W + xx] < k) mask |= (1u << i);
+  }
+  return mask;
+}
+
+// Forward hole filling at pixel p of one plane of `values` (C channels, plane stride HW): the mean of the
+// neighbours selected by `mask` (non-empty), accumulated in acc_t and stored in scalar_t.
+template <typename scalar_t, typename acc_t>
+PS_HD void fill_mean(scalar_t* values, int64_t C, int64_t HW, int64_t W, int64_t p, uint32_t mask) {
+  const acc_t n = static_cast<acc_t>(popcount8(mask));
+  for (int64_t c = 0; c < C; ++c) {
+    const scalar_t* v = values + c * HW;
+    acc_t s = acc_t(0);
+    PS_UNROLL
+    for (int i = 0; i < 8; ++i)
+      if ((mask >> i) & 1u) s += static_cast<acc_t>(v[p + kNbDy[i] * W + kNbDx[i]]);
+    values[c * HW + p] = static_cast<scalar_t>(s / n);
+  }
+}
+
+template <typename scalar_t>
+PS_HD void copy_pixel(scalar_t* dst, const scalar_t* src, int64_t C, int64_t HW, int64_t p) {
+  for (int64_t c = 0; c < C; ++c) dst[c * HW + p] = src[c * HW + p];
+}
+
+// True when the backward pass wrote an extra-gradient term E at pixel p: p was filled before pass F and has
+// a neighbour filled exactly one pass later.
+PS_HD bool has_extra(const uint8_t* level, int64_t H, int64_t W, int64_t y, int64_t x, int F) {
+  const uint8_t l = level[y * W + x];
+  if (l >= F) return false;  // also covers kUnfilled
+  return neighbours_with_level(level, H, W, y, x, static_cast<uint8_t>(l + 1)) != 0;
+}
+
+// Backward pass k (run for k = F .. 1) at a level-(k-1) pixel p: E[p] = sum over level-k neighbours q of
+// (grad[q] + E[q]) / n_q, where n_q is the number of level-(k-1) neighbours of q (those it averaged).
+template <typename scalar_t, typename acc_t>
+PS_HD void fill_backward_pixel(const scalar_t* grad, acc_t* extra, int64_t C, int64_t HW, const uint8_t* level,
+                               int64_t H, int64_t W, int64_t y, int64_t x, int k, int F) {
+  const int64_t p = y * W + x;
+  if (level[p] != k - 1) return;
+  const uint32_t m = neighbours_with_level(level, H, W, y, x, static_cast<uint8_t>(k));
+  if (m == 0) return;
+  acc_t w[8];
+  bool e[8];
+PS_UNROLL
+  for (int i = 0; i < 8; ++i) {
+    w[i] = acc_t(0);
+    e[i] = false;
+    if ((m >> i) & 1u) {
+      const int64_t yy = y + kNbDy[i], xx = x + kNbDx[i];
+      w[i] = acc_t(1) / static_cast<acc_t>(
+                            popcount8(neighbours_with_level(level, H, W, yy, xx, static_cast<uint8_t>(k - 1))));
+      e[i] = has_extra(level, H, W, yy, xx, F);
+    }
+  }
+  for (int64_t c = 0; c < C; ++c) {
+    const scalar_t* g = grad + c * HW;
+    const acc_t* ex = extra + c * HW;
+    acc_t s = acc_t(0);
+PS_UNROLL
+    for (int i = 0; i < 8; ++i) {
+      if ((m >> i) & 1u) {
+        const int64_t q = p + kNbDy[i] * W + kNbDx[i];
+        acc_t gq = static_cast<acc_t>(g[q]);
+        if (e[i]) gq += ex[q];
+        s += gq * w[i];
+      }
+    }
+    extra[c * HW + p] = s;
+  }
+}
+
+// Final backward gather at source pixel p = (y, x): a winning source receives the total gradient of its
+// target t; an unfilled target at p itself (filled from the source) adds its own gradient.
+template <typename scalar_t, typename acc_t>
+PS_HD void gather_backward_pixel(const scalar_t* grad, const acc_t* extra, scalar_t* out, int64_t C, int64_t HW,
+                                 const uint8_t* level, int64_t H, int64_t W, int64_t y, int64_t x, int64_t t,
+                                 int F) {
+  const int64_t p = y * W + x;
+  const int64_t q = y * W + t;
+  const bool won = t >= 0;
+  const bool fallback = F > 0 && level[p] == kUnfilled;
+  const bool ext = won && has_extra(level, H, W, y, t, F);
+  for (int64_t c = 0; c < C; ++c) {
+    acc_t s = acc_t(0);
+    if (won) {
+      s = static_cast<acc_t>(grad[c * HW + q]);
+      if (ext) s += extra[c * HW + q];
+    }
+    if (fallback) s += static_cast<acc_t>(grad[c * HW + p]);
+    out[c * HW + p] = static_cast<scalar_t>(s);
+  }
+}
+
+}  // namespace pseudostereo

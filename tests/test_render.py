@@ -1,0 +1,395 @@
+"""The render op: kernels against the pure-PyTorch reference and a loop oracle written from the definition.
+
+Runs on CPU always and on CUDA where a GPU is present (the CUDA cases skip cleanly otherwise).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import pseudostereo
+from pseudostereo import ops, reference
+from pseudostereo.testing import random_render_inputs
+
+pytestmark = pytest.mark.skipif(not ops.HAS_EXTENSION, reason=f"extension not built: {ops.EXTENSION_ERROR}")
+
+DEVICES = ["cpu", pytest.param("cuda", marks=pytest.mark.cuda)]
+DTYPES = [torch.float32, torch.float64, torch.float16, torch.bfloat16]
+TOL = {torch.float64: 1e-12, torch.float32: 1e-5, torch.float16: 2e-3, torch.bfloat16: 1.6e-2}
+
+
+@pytest.fixture(params=DEVICES)
+def device(request):
+    if request.param == "cuda":
+        if not torch.cuda.is_available():
+            pytest.skip("no CUDA device")
+        if not ops.extension_has_cuda():
+            pytest.fail("a CUDA device is present but the extension was built without CUDA")
+    return request.param
+
+
+def kernel(image, disp, baseline=1.0, fill_iters=4):
+    return torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+
+
+def assert_same(out, ref, dtype=torch.float32, where=""):
+    names = ("rendered", "rendered_disparity", "hole", "valid")
+    for name, a, r in zip(names, out, ref):
+        assert a.shape == r.shape, f"{where} {name}: shape {a.shape} vs {r.shape}"
+        assert a.dtype == r.dtype, f"{where} {name}: dtype {a.dtype} vs {r.dtype}"
+        if a.dtype == torch.bool:
+            assert torch.equal(a.cpu(), r.cpu()), f"{where} {name}: masks differ at {int((a != r).sum())} pixels"
+        else:
+            tol = TOL[a.dtype]
+            torch.testing.assert_close(a.cpu(), r.cpu(), rtol=tol, atol=tol, equal_nan=True, msg=f"{where} {name}")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# a slow oracle, written from the definition in docs/render.md with Python loops (tiny inputs only)
+
+
+def loop_oracle(image: torch.Tensor, disp: torch.Tensor, baseline: float, fill_iters: int):
+    img = image.double().numpy()
+    dd = disp.numpy()
+    b_, c_, h_, w_ = img.shape
+    out = np.zeros_like(img)
+    rdisp = np.zeros(dd.shape, dtype=np.float64)
+    hole = np.ones((b_, 1, h_, w_), dtype=bool)
+    valid = np.zeros((b_, 1, h_, w_), dtype=bool)
+    bl = np.float32(baseline)
+    for b in range(b_):
+        for y in range(h_):
+            best = {}
+            targets = {}
+            for x in range(w_):
+                d = np.float32(dd[b, 0, y, x])
+                if not np.isfinite(d):
+                    continue
+                v = np.floor(np.float32(np.float32(np.float32(x) - np.float32(bl * d)) + np.float32(0.5)))
+                if not (0 <= v < w_):
+                    continue
+                t = int(v)
+                targets[x] = t
+                if t not in best or d > best[t][0]:  # equal disparity: the earlier (smaller) x stays
+                    best[t] = (d, x)
+            for t, (_, x) in best.items():
+                out[b, :, y, t] = img[b, :, y, x]
+                rdisp[b, 0, y, t] = dd[b, 0, y, x]
+                hole[b, 0, y, t] = False
+            for x, t in targets.items():
+                valid[b, 0, y, x] = best[t][1] == x
+    if fill_iters > 0:
+        for vals, src in ((out, img), (rdisp, dd.astype(np.float64))):
+            filled = ~hole.copy()
+            for _ in range(fill_iters):
+                prev_vals, prev_filled = vals.copy(), filled.copy()
+                for b in range(b_):
+                    for y in range(h_):
+                        for x in range(w_):
+                            if prev_filled[b, 0, y, x]:
+                                continue
+                            nbs = [
+                                (y + dy, x + dx)
+                                for dy in (-1, 0, 1)
+                                for dx in (-1, 0, 1)
+                                if (dy or dx) and 0 <= y + dy < h_ and 0 <= x + dx < w_ and prev_filled[b, 0, y + dy, x + dx]
+                            ]
+                            if nbs:
+                                vals[b, :, y, x] = np.mean([prev_vals[b, :, yy, xx] for yy, xx in nbs], axis=0)
+                                filled[b, 0, y, x] = True
+            vals[~np.broadcast_to(filled, vals.shape)] = src[~np.broadcast_to(filled, vals.shape)]
+    return out, rdisp, hole, valid
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("baseline", [1.0, -1.0, 0.5])
+@pytest.mark.parametrize("fill_iters", [0, 1, 3])
+def test_loop_oracle(seed, baseline, fill_iters):
+    kind = ["planar", "uniform", "half", "nasty"][seed % 4]
+    image, disp = random_render_inputs(2, 2, 5, 13, seed=seed, max_disp=4, kind=kind, dtype=torch.float64)
+    ref = loop_oracle(image, disp, baseline, fill_iters)
+    out = kernel(image, disp, baseline, fill_iters)
+    for name, a, r in zip(("rendered", "rendered_disparity", "hole", "valid"), out, ref):
+        np.testing.assert_allclose(a.numpy(), r, rtol=1e-12, atol=1e-12, err_msg=name)
+    for name, a, r in zip(("rendered", "rendered_disparity", "hole", "valid"), reference.render(image, disp, baseline, fill_iters), ref):
+        np.testing.assert_allclose(a.numpy(), r, rtol=1e-12, atol=1e-12, err_msg=f"reference {name}")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# kernel against the reference
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("baseline", [1.0, -1.0, 0.37, -2.5])
+@pytest.mark.parametrize("fill_iters", [0, 1, 4, 16])
+def test_matches_reference(device, seed, baseline, fill_iters):
+    kind = ["planar", "uniform", "half", "nasty"][seed % 4]
+    b, c, h, w = [(2, 3, 17, 31), (1, 1, 9, 64), (3, 2, 12, 23), (2, 4, 8, 40)][seed % 4]
+    image, disp = random_render_inputs(b, c, h, w, seed=seed, kind=kind, device=device)
+    assert_same(kernel(image, disp, baseline, fill_iters), reference.render(image, disp, baseline, fill_iters),
+                where=f"{kind} {b}x{c}x{h}x{w}")
+
+
+@pytest.mark.parametrize(
+    "shape", [(1, 3, 1, 1), (2, 3, 1, 19), (2, 3, 19, 1), (0, 3, 8, 8), (2, 0, 8, 8), (2, 3, 0, 8), (2, 3, 8, 0)]
+)
+@pytest.mark.parametrize("fill_iters", [0, 4])
+def test_degenerate_shapes(device, shape, fill_iters):
+    image, disp = random_render_inputs(*shape, seed=1, device=device, max_disp=3) if 0 not in shape else (
+        torch.rand(shape, device=device), torch.rand(shape[0], 1, *shape[2:], device=device))
+    out = kernel(image, disp, 1.0, fill_iters)
+    assert_same(out, reference.render(image, disp, 1.0, fill_iters), where=str(shape))
+    assert out[0].shape == shape and out[2].shape == (shape[0], 1, *shape[2:])
+
+
+def test_wide_rows(device):
+    image, disp = random_render_inputs(1, 2, 3, 16384, seed=3, device=device, max_disp=400)
+    for bl in (1.0, -1.0):
+        assert_same(kernel(image, disp, bl, 4), reference.render(image, disp, bl, 4), where="W=16384")
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("disp_dtype", [None, torch.float32])
+def test_dtypes(device, dtype, disp_dtype):
+    image, disp = random_render_inputs(2, 3, 16, 48, seed=5, device=device, dtype=dtype, disp_dtype=disp_dtype,
+                                       kind="half")
+    out = kernel(image, disp, 1.0, 4)
+    assert out[0].dtype == dtype and out[1].dtype == (disp_dtype or dtype)
+    assert_same(out, reference.render(image, disp, 1.0, 4), where=str(dtype))
+
+
+def test_layouts(device):
+    image, disp = random_render_inputs(2, 3, 16, 40, seed=7, device=device)
+    ref = reference.render(image, disp, 1.0, 4)
+    assert_same(kernel(image.to(memory_format=torch.channels_last), disp, 1.0, 4), ref, where="channels_last")
+    big = torch.rand(2, 6, 16, 80, device=device)
+    big[:, ::2, :, ::2] = image
+    bigd = torch.zeros(2, 1, 16, 80, device=device)
+    bigd[..., ::2] = disp
+    assert_same(kernel(big[:, ::2, :, ::2], bigd[..., ::2], 1.0, 4), ref, where="strided")
+    assert not big[:, ::2, :, ::2].is_contiguous()
+
+
+def test_rules_by_hand(device):
+    # row of 6: x=1 (d=1) and x=2 (d=2) both land at t=0: the larger disparity wins; x=4 (d=0) stays.
+    image = torch.tensor([[[[10.0, 11.0, 12.0, 13.0, 14.0, 15.0]]]], device=device)
+    disp = torch.tensor([[[[7.0, 1.0, 2.0, -3.0, 0.0, float("nan")]]]], device=device)
+    r, rd, hole, valid = kernel(image, disp, 1.0, 0)
+    # targets: x0 -> -7 (dropped), x1 -> 0, x2 -> 0, x3 -> 6 (dropped), x4 -> 4, x5 NaN dropped
+    assert r.flatten().tolist() == [12.0, 0.0, 0.0, 0.0, 14.0, 0.0]
+    assert rd.flatten().tolist() == [2.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    assert hole.flatten().tolist() == [False, True, True, True, False, True]
+    assert valid.flatten().tolist() == [False, False, True, False, True, False]
+    # half-way cases round up (floor(v + 0.5)): x0 (d=0.5) and x1 (d=1.5) both land at t=0, the larger wins
+    image = torch.tensor([[[[1.0, 2.0, 3.0, 4.0]]]], device=device)
+    disp = torch.tensor([[[[0.5, 1.5, 0.5, -0.0]]]], device=device)
+    r, rd, hole, valid = kernel(image, disp, 1.0, 0)
+    assert hole.flatten().tolist() == [False, True, False, False]
+    assert valid.flatten().tolist() == [False, True, True, True]
+    assert r.flatten().tolist() == [2.0, 0.0, 3.0, 4.0]
+    # -0 behaves as 0 (stays in place); 2.5 * 0.4 = 1.0 shift with a fractional baseline
+    assert kernel(image, torch.full_like(disp, 2.5), 0.4, 0)[0].flatten().tolist() == [2.0, 3.0, 4.0, 0.0]
+    # filling: one hole between two landed pixels takes their mean; fallback to the source otherwise
+    image = torch.tensor([[[[1.0, 2.0, 3.0]]]], device=device)
+    disp = torch.tensor([[[[0.0, float("nan"), 0.0]]]], device=device)
+    assert kernel(image, disp, 1.0, 1)[0].flatten().tolist() == [1.0, 2.0, 3.0]
+    disp = torch.full((1, 1, 1, 3), float("nan"), device=device)
+    r, rd, _, _ = kernel(image * 2, disp, 1.0, 2)
+    assert r.flatten().tolist() == [2.0, 4.0, 6.0] and torch.isnan(rd).all()
+    assert kernel(image, disp, 1.0, 0)[0].abs().sum().item() == 0.0
+
+
+def test_direction_semantics(device):
+    # baseline +1 from the left image gives the right view: a left pixel at x with disparity d appears at x - d
+    image = torch.zeros(1, 1, 1, 10, device=device)
+    image[..., 6] = 1.0
+    disp = torch.full((1, 1, 1, 10), 2.0, device=device)
+    assert kernel(image, disp, 1.0, 0)[0].flatten().argmax().item() == 4
+    assert kernel(image, disp, -1.0, 0)[0].flatten().argmax().item() == 8
+
+
+def test_wrapper_namedtuple(device):
+    image, disp = random_render_inputs(1, 3, 8, 16, seed=2, device=device)
+    out = pseudostereo.render(image, disp)
+    assert isinstance(out, pseudostereo.RenderOutput)
+    assert out.image.shape == image.shape and out.valid.dtype == torch.bool
+    assert_same(out, kernel(image, disp, 1.0, 4))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# gradients
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("fill_iters", [0, 1, 4])
+def test_gradcheck(device, seed, fill_iters):
+    image, disp = random_render_inputs(2, 2, 6, 15, seed=seed, device=device, dtype=torch.float64, max_disp=4,
+                                       kind="planar" if seed % 2 else "uniform")
+    disp = disp + 0.1  # keep clear of rounding boundaries: the map is piecewise constant in the positions
+    image.requires_grad_()
+    disp.requires_grad_()
+    baseline = [1.0, -1.0, 0.5, 2.0][seed]
+    assert torch.autograd.gradcheck(lambda i, d: pseudostereo.render(i, d, baseline, fill_iters)[:2], (image, disp))
+
+
+def test_gradients_match_reference(device):
+    image, disp = random_render_inputs(2, 3, 12, 30, seed=11, device=device, kind="nasty")
+    finite = torch.isfinite(disp)
+    for fill in (0, 4):
+        grads = []
+        for fn in (kernel, reference.render):
+            i = image.clone().requires_grad_()
+            d = disp.clone().requires_grad_()
+            r, rd, _, _ = fn(i, d, 1.0, fill)
+            w1 = torch.linspace(-1, 1, r.numel(), device=device).view_as(r)
+            w2 = torch.linspace(2, -1, rd.numel(), device=device).view_as(rd)
+            loss = (r * w1).sum() + (torch.where(torch.isfinite(rd), rd, 0) * w2).sum()
+            grads.append(torch.autograd.grad(loss, (i, d)))
+        torch.testing.assert_close(grads[0][0], grads[1][0], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(torch.where(finite, grads[0][1], 0), torch.where(finite, grads[1][1], 0),
+                                   rtol=1e-5, atol=1e-5)
+
+
+def test_backward_only_one_output(device):
+    image, disp = random_render_inputs(1, 2, 8, 16, seed=4, device=device)
+    image.requires_grad_()
+    disp.requires_grad_()
+    r = pseudostereo.render(image, disp)
+    (gd,) = torch.autograd.grad(r.disparity.sum(), disp)
+    assert gd.shape == disp.shape and image.grad is None
+    (gi,) = torch.autograd.grad(pseudostereo.render(image, disp).image.sum(), image)
+    assert gi.shape == image.shape
+
+
+def test_backward_deterministic(device):
+    image, disp = random_render_inputs(2, 3, 32, 64, seed=9, device=device, kind="uniform")
+    g = torch.randn(2, 3, 32, 64, device=device)
+    gd = torch.randn(2, 1, 32, 64, device=device)
+    r = kernel(image, disp, 1.0, 4)
+    a = torch.ops.pseudostereo.render_backward(g, gd, disp, r[2], r[3], 1.0, 4)
+    for _ in range(3):
+        b = torch.ops.pseudostereo.render_backward(g, gd, disp, r[2], r[3], 1.0, 4)
+        assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
+
+
+# ----------------------------------------------------------------------------------------------------------
+# torch.library registration, compile
+
+
+def test_opcheck(device):
+    for seed, fill in ((0, 4), (1, 0)):
+        image, disp = random_render_inputs(2, 3, 8, 20, seed=seed, device=device)
+        torch.library.opcheck(torch.ops.pseudostereo.render.default, (image, disp, 1.0, fill))
+        image.requires_grad_()
+        disp.requires_grad_()
+        torch.library.opcheck(torch.ops.pseudostereo.render.default, (image, disp, -1.0, fill))
+
+
+def test_compile_fullgraph(device):
+    torch._dynamo.reset()
+
+    def step(image, disp):
+        out = pseudostereo.render(image, disp, 1.0, 4)
+        return out.image * out.valid + out.disparity, out.hole
+
+    image, disp = random_render_inputs(2, 3, 8, 24, seed=3, device=device)
+    explanation = torch._dynamo.explain(step)(image, disp)
+    assert explanation.graph_break_count == 0, explanation.break_reasons
+    compiled = torch.compile(step, fullgraph=True, backend="aot_eager")
+    expect = step(image, disp)
+    got = compiled(image, disp)
+    torch.testing.assert_close(got[0], expect[0])
+    assert torch.equal(got[1], expect[1])
+
+
+# ----------------------------------------------------------------------------------------------------------
+# bad input
+
+
+BAD_CASES = [
+    ("rank", lambda d: (torch.rand(3, 8, 8, device=d), torch.rand(1, 8, 8, device=d)), "image must have shape"),
+    ("disp channels", lambda d: (torch.rand(1, 3, 8, 8, device=d), torch.rand(1, 2, 8, 8, device=d)), "disparity must have shape"),
+    ("mismatch", lambda d: (torch.rand(1, 3, 8, 8, device=d), torch.rand(1, 1, 8, 9, device=d)), "same B, H, W"),
+    ("int image", lambda d: (torch.ones(1, 3, 8, 8, dtype=torch.uint8, device=d), torch.rand(1, 1, 8, 8, device=d)), "image must be a floating"),
+    ("int disp", lambda d: (torch.rand(1, 3, 8, 8, device=d), torch.ones(1, 1, 8, 8, dtype=torch.int64, device=d)), "disparity must be a floating"),
+]
+
+
+@pytest.mark.parametrize("name,make,message", BAD_CASES, ids=[c[0] for c in BAD_CASES])
+def test_bad_input(device, name, make, message):
+    image, disp = make(device)
+    with pytest.raises((ValueError, TypeError), match=message):
+        pseudostereo.render(image, disp)
+    with pytest.raises(RuntimeError, match=message):
+        torch.ops.pseudostereo.render(image, disp, 1.0, 4)
+
+
+def test_bad_scalars(device):
+    image, disp = random_render_inputs(1, 3, 8, 8, device=device)
+    for kwargs, message in (({"fill_iters": -1}, "fill_iters must be >= 0"), ({"baseline": math.inf}, "baseline must be finite"),
+                            ({"baseline": math.nan}, "baseline must be finite")):
+        with pytest.raises(ValueError, match=message):
+            pseudostereo.render(image, disp, **kwargs)
+        args = {"baseline": 1.0, "fill_iters": 4, **kwargs}
+        with pytest.raises(RuntimeError, match=message):
+            torch.ops.pseudostereo.render(image, disp, args["baseline"], args["fill_iters"])
+    with pytest.raises(TypeError, match="fill_iters must be an int"):
+        pseudostereo.render(image, disp, fill_iters=2.0)
+    with pytest.raises(TypeError, match="baseline must be a Python float"):
+        pseudostereo.render(image, disp, baseline=torch.tensor(1.0))
+
+
+def test_bad_devices():
+    image = torch.rand(1, 3, 8, 8)
+    with pytest.raises(ValueError, match="same device"):
+        pseudostereo.render(image, torch.rand(1, 1, 8, 8, device="meta"))
+    with pytest.raises(ValueError, match="supports cpu and cuda"):
+        pseudostereo.render(image.to("meta"), torch.rand(1, 1, 8, 8, device="meta"))
+    if torch.cuda.is_available():
+        with pytest.raises(RuntimeError, match="same device"):
+            torch.ops.pseudostereo.render(image, torch.rand(1, 1, 8, 8, device="cuda"), 1.0, 4)
+
+
+def test_huge_fill_iters(device):
+    image, disp = random_render_inputs(1, 2, 6, 10, seed=1, device=device, kind="nasty")
+    assert_same(kernel(image, disp, 1.0, 10**6), reference.render(image, disp, 1.0, 10))
+    with pytest.raises(RuntimeError, match="fill_iters must be at most 254"):
+        kernel(torch.rand(1, 1, 2, 300, device=device), torch.rand(1, 1, 2, 300, device=device), 1.0, 300)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# CUDA only: agreement with the CPU kernel at the training size, 64-bit offsets
+
+
+@pytest.mark.cuda
+def test_cuda_matches_cpu_training_size():
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    image, disp = random_render_inputs(8, 3, 256, 512, seed=0)
+    cpu = kernel(image, disp, 1.0, 4)
+    gpu = kernel(image.cuda(), disp.cuda(), 1.0, 4)
+    assert_same(gpu, cpu, where="8x3x256x512")
+
+
+@pytest.mark.cuda
+def test_cuda_64bit_offsets():
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    if torch.cuda.get_device_properties(0).total_memory < 40 * 2**30:
+        pytest.skip("needs 40 GB of GPU memory")
+    h, w = (2**31) // 16384 + 8, 16384  # more than 2^31 elements in one tensor
+    image = torch.rand(1, 1, h, w, device="cuda", dtype=torch.float16)
+    disp = (torch.rand(1, 1, h, w, device="cuda") * 64).to(torch.float16)
+    r, rd, hole, valid = kernel(image, disp, 1.0, 4)
+    rows = slice(h - 16, h)  # compare the last rows (past 2^31) with the reference on a slice with a halo
+    ref = reference.render(image[:, :, h - 24:], disp[:, :, h - 24:], 1.0, 4)
+    for a, b in zip((r, rd, hole, valid), ref):
+        a = a[:, :, rows]
+        b = b[:, :, -16:]
+        if a.dtype == torch.bool:
+            assert torch.equal(a, b)
+        else:
+            torch.testing.assert_close(a, b, rtol=2e-3, atol=2e-3)
