@@ -14,7 +14,7 @@ input size, ``d * 256``, 0 = invalid, an exact 0 stored as 1) and ``OUT/submissi
 """
 from __future__ import annotations
 
-import argparse
+import importlib
 import json
 import math
 import platform
@@ -35,6 +35,7 @@ __all__ = [
     "find_prediction",
     "read_prediction",
     "model_predictor",
+    "sgbm_predictor",
     "evaluate",
     "format_table",
     "to_json_ready",
@@ -61,27 +62,25 @@ def _cli_error(msg: str) -> Exception:
 def build_eval_dataset(name: str, root=None, split: str = "training", **kwargs):
     """The dataset to evaluate on, via ``pseudostereo.data.build_dataset`` (docs/conventions.md).
 
-    While the loaders are not in the package yet, ``synthetic`` falls back to
-    ``pseudostereo.data.synthetic.SyntheticStereo`` (``kwargs``: ``n``, ``seed``, ``size``).
+    ``root`` may be ``None`` for a real dataset when ``PSEUDOSTEREO_<NAME>_ROOT`` or ``PSEUDOSTEREO_DATA``
+    is set (the data package resolves it). A loader module missing from this checkout is reported as a
+    user error naming the dataset.
     """
     if name not in DATASETS:
         raise _cli_error(f"--dataset must be one of {', '.join(DATASETS)}, got {name!r}")
     from . import data
 
-    build = getattr(data, "build_dataset", None)
-    if build is not None:
-        if name != "synthetic" and root is None:
-            raise _cli_error(f"--root is required for --dataset {name}")
-        if name != "synthetic" and not Path(root).is_dir():
-            raise FileNotFoundError(f"--root {root}: no such folder")
-        return build(name, root=None if root is None else str(root), split=split, **kwargs)
-    if name == "synthetic":
-        from .data.synthetic import SyntheticStereo
-
-        return SyntheticStereo(**kwargs)
-    raise _cli_error(
-        f"the {name} loader is not available in this checkout (pseudostereo.data.build_dataset is missing)"
-    )
+    if name == "synthetic" and root is not None:
+        raise _cli_error("--root does not apply to --dataset synthetic (scenes are generated)")
+    module = data.DATASETS[name][0]
+    try:
+        importlib.import_module(f"{data.__name__}.{module}")
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{data.__name__}.{module}":
+            raise
+        raise _cli_error(
+            f"the {name} loader (pseudostereo.data.{module}) is not available in this checkout") from None
+    return data.build_dataset(name, root=None if root is None else str(root), split=split, **kwargs)
 
 
 def _name_of(sample: dict, index: int) -> str:
@@ -129,6 +128,39 @@ def read_prediction(path) -> tuple[np.ndarray, np.ndarray]:
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(d) & (d >= 0)
     return np.where(valid, d, 0).astype(np.float32), valid
+
+
+def sgbm_predictor(num_disp: int = 192, block: int = 5, lr_check: bool = False) -> Callable[[dict], tuple]:
+    """A classical reference method: OpenCV semi-global block matching on the 8-bit grey views.
+
+    A function ``sample -> (disp float32 [H, W] px, valid bool [H, W])``, left view. ``num_disp`` is
+    rounded up to a multiple of 16 and capped by the image width; ``valid`` is False where SGBM gives no
+    estimate (the left border strip, and with ``lr_check`` the pixels failing the left-right check); the
+    protocols complete those by the KITTI rule. P1 / P2 = 8 / 32 * 3 * block^2 (the OpenCV sample values),
+    uniqueness check off, no speckle filter: a plain, dense SGBM.
+    """
+    import cv2
+
+    if num_disp < 1 or block < 1 or block % 2 == 0:
+        raise ValueError(f"sgbm needs num_disp >= 1 and an odd block >= 1, got {num_disp}, {block}")
+
+    def grey(img) -> np.ndarray:
+        a = torch.as_tensor(img).detach().cpu().float().clamp(0, 1).numpy()
+        return np.round((0.299 * a[0] + 0.587 * a[1] + 0.114 * a[2]) * 255).astype(np.uint8)
+
+    def predict(sample: dict):
+        left, right = grey(sample["left"]), grey(sample["right"])
+        w = left.shape[1]
+        nd = min(int(math.ceil(num_disp / 16.0)) * 16, max(16, (w // 16) * 16))
+        matcher = cv2.StereoSGBM_create(
+            minDisparity=0, numDisparities=nd, blockSize=block, P1=8 * 3 * block * block,
+            P2=32 * 3 * block * block, disp12MaxDiff=1 if lr_check else -1, uniquenessRatio=0,
+            speckleWindowSize=0, speckleRange=0, mode=cv2.STEREO_SGBM_MODE_SGBM)
+        raw = matcher.compute(left, right)  # int16, 16 * disparity, (minDisparity - 1) * 16 = invalid
+        valid = raw >= 0
+        return np.where(valid, raw.astype(np.float32) / 16.0, 0.0).astype(np.float32), valid
+
+    return predict
 
 
 def model_predictor(model: torch.nn.Module, device) -> Callable[[dict], np.ndarray]:
@@ -335,6 +367,10 @@ def run_eval(args) -> int:
             name = _name_of(sample, _i[0])
             _i[0] += 1
             return read_prediction(find_prediction(pred_dir, name))
+    elif args.baseline is not None:
+        source = {"baseline": "opencv-sgbm", "num_disp": args.sgbm_disp, "block": 5,
+                  "opencv": __import__("cv2").__version__}
+        predict = sgbm_predictor(args.sgbm_disp)
     else:
         device = _device(args.device)
         model = _load_model(args.checkpoint, device)
@@ -417,6 +453,8 @@ def add_parser(subparsers) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--pred-dir", help="folder of predictions NAME.png (KITTI 16-bit) | NAME.pfm | NAME.npy")
     src.add_argument("--checkpoint", help="a checkpoint written by the trainer; runs its model")
+    src.add_argument("--baseline", choices=("sgbm",),
+                     help="score a classical reference method instead (OpenCV SGBM, CPU)")
     p.add_argument("--dataset", required=True, choices=DATASETS)
     p.add_argument("--root", help="dataset root folder (not needed for synthetic)")
     p.add_argument("--split", default="training", help="dataset split (default: training)")
@@ -425,6 +463,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--max-disp", type=float, default=None,
                    help="dense datasets: score only d_gt < MAX_DISP (SceneFlow default 192)")
     p.add_argument("--device", default="cpu", help="device for --checkpoint (default: cpu)")
+    p.add_argument("--sgbm-disp", type=int, default=192, help="--baseline sgbm: disparity range (default 192)")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N samples")
     p.add_argument("--num", type=int, default=None, help="synthetic: number of scenes (default 8)")
     p.add_argument("--seed", type=int, default=0, help="synthetic: seed of the scene set (default 0)")

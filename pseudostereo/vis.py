@@ -31,6 +31,7 @@ __all__ = [
     "overlay_mask",
     "image_to_uint8",
     "flank_overlay",
+    "flank_figure",
     "panel",
     "save_panel",
     "write_png",
@@ -206,14 +207,28 @@ def flank_overlay(image, gt, valid=None, alpha: float = 0.6) -> np.ndarray:
     return overlay_mask(out, lb & rb, (200, 0, 200), alpha)
 
 
+def flank_figure(left, gt, valid=None, pred=None, max_disp: float | None = None) -> np.ndarray:
+    """The picture of docs/metrics.md: the flank bands over the left image, the GT colours, and (with
+    ``pred``) the KITTI error map of ``pred``; left bands red, right bands blue, both magenta.
+    RGB uint8 [2H, W, 3] or [3H, W, 3]."""
+    g = _disp2d(gt, "gt")
+    grey = image_to_uint8(left).astype(np.float64) @ np.array([0.299, 0.587, 0.114])
+    grey = np.repeat(np.round(grey)[..., None], 3, axis=2).astype(np.uint8)
+    tiles = [_label(flank_overlay(grey, g, valid, alpha=0.7), "left image (grey) + bands: red left, blue right"),
+             _label(kitti_colormap(g, max_disp, valid), "GT disparity")]
+    if pred is not None:
+        tiles.append(_label(error_map(pred, g, valid, dilate=False), "error of the prediction (KITTI log colours)"))
+    return np.concatenate(tiles, axis=0)
+
+
 def _label(tile: np.ndarray, text: str) -> np.ndarray:
+    """White text on a black strip in the tile's top-left corner."""
     t = tile.copy()
-    scale = max(0.4, t.shape[0] / 500.0)
-    thick = max(1, int(round(scale * 2)))
-    cv2.putText(t, text, (6, int(20 * scale) + 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick + 2,
-                cv2.LINE_AA)
-    cv2.putText(t, text, (6, int(20 * scale) + 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick,
-                cv2.LINE_AA)
+    scale = max(0.35, t.shape[0] / 700.0)
+    thick = 1
+    (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+    cv2.rectangle(t, (0, 0), (min(tw + 8, t.shape[1] - 1), th + base + 6), (0, 0, 0), thickness=-1)
+    cv2.putText(t, text, (4, th + 3), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick, cv2.LINE_AA)
     return t
 
 
