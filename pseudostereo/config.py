@@ -172,13 +172,15 @@ def embedded_default() -> Config:
     Tuned to learn within about 5 minutes on a 2-core CPU (docs/training.md has the measurement).
     """
     c = Config()
-    c.model = ModelConfig(name="tiny")
-    c.data = DataConfig(name="synthetic", kwargs={"n": 2000, "seed": 0}, crop=[96, 192], margin=32, workers=1)
+    # 128 x 256 scenes have disparities up to 64 px (W / 4); the tiny model's range matches them.
+    c.model = ModelConfig(name="tiny", kwargs={"max_disp": 64})
+    c.data = DataConfig(name="synthetic", kwargs={"n": 4000, "seed": 0, "size": [128, 256]}, crop=[96, 192],
+                        margin=32, workers=1)
     c.framework.real_pairs_steps = 50
     c.loss.smooth_ramp_steps = 300
     c.loss.smooth_end = 0.1
     c.optim = OptimConfig(lr=1e-3, min_lr=1e-4)
-    c.train = TrainConfig(steps=600, batch_size=4, device="auto", log_every=20, image_every=100, ckpt_every=200, threads=0)
+    c.train = TrainConfig(steps=600, batch_size=4, device="auto", log_every=20, image_every=100, ckpt_every=200)
     c.eval = EvalConfig(dataset="synthetic", kwargs={"n": 8, "seed": 1_000_003, "size": [128, 256]}, before_after=True)
     return c
 
@@ -210,6 +212,11 @@ def _type_ok(value: Any, tp: Any) -> tuple[bool, Any]:
     if tp is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             return True, float(value)
+        if isinstance(value, str):  # PyYAML reads "1e-4" (no dot) as a string
+            try:
+                return True, float(value)
+            except ValueError:
+                return False, value
         return False, value
     if tp is str:
         return isinstance(value, str), value

@@ -1,0 +1,18 @@
+# Paper setting, SceneFlow (Table 2): PSMNet, preset g, batch 8 of 256x512 crops (960x540 images).
+# Root: --data-root DIR, or PSEUDOSTEREO_SCENEFLOW_ROOT.
+model:
+  name: psmnet
+data:
+  name: sceneflow
+  split: training
+  crop: [256, 512]
+  margin: 128
+  workers: 4
+framework:
+  preset: g
+train:
+  steps: 100000                  # the paper does not state its iteration count: our choice, see docs/training.md
+  batch_size: 8
+  ckpt_every: 5000
+eval:
+  dataset: null
