@@ -12,6 +12,7 @@ import sys
 
 # (module, ...) in the order shown by --help; each module defines add_parser(subparsers).
 COMMAND_MODULES = [
+    "pseudostereo.train_cli",
     "pseudostereo.evaluate",
 ]
 
