@@ -88,6 +88,12 @@ class StepSampler(Sampler):
                 yield idx, int(np.random.default_rng([self.seed, 1, s]).integers(0, 2**62))
 
 
+def _worker_init(worker_id: int) -> None:
+    from .data.pipeline import worker_init_fn
+
+    worker_init_fn(worker_id)
+
+
 class SeededSamples(Dataset):
     """Applies ``pipeline(sample)`` to ``dataset[index]`` under the RNG seed the sampler gives, so a sample's
     augmentation is a function of its slot only (independent of workers, ranks and resumption). The global
@@ -165,10 +171,12 @@ def _to_device(batch: dict, device: torch.device) -> dict:
     return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
 
 
+_BATCH_KEYS = ("left", "right", "left_wide", "right_wide", "color")
+
+
 def _collate(items: list[dict]) -> dict:
-    """Stack the tensors of training batches; drop ``meta`` (strings and sizes are not needed to train)."""
-    keys = [k for k in items[0] if isinstance(items[0][k], torch.Tensor)]
-    return {k: torch.stack([it[k] for it in items]) for k in keys}
+    """Stack the keys the loss uses; GT crops and ``meta`` stay behind (the loss never sees GT)."""
+    return {k: torch.stack([it[k] for it in items]) for k in _BATCH_KEYS if k in items[0]}
 
 
 class _Progress:
@@ -393,6 +401,7 @@ def train(cfg: Config, out_dir: str | Path, resume: str | Path | None = None, pr
     sampler = StepSampler(len(dataset), bpr, tc.seed, rank, world, start, tc.steps)
     loader = DataLoader(SeededSamples(dataset, pipeline), batch_size=bpr, sampler=sampler,
                         num_workers=cfg.data.workers, collate_fn=_collate, pin_memory=device.type == "cuda",
+                        worker_init_fn=_worker_init if cfg.data.workers else None,
                         persistent_workers=False, prefetch_factor=4 if cfg.data.workers else None)
 
     log = _Logger(out_dir, is_main)
