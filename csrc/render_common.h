@@ -36,15 +36,9 @@ constexpr uint8_t kUnfilled = 255;
 // Largest number of fill passes representable in the uint8 level map (255 = unfilled).
 constexpr int kMaxFillIters = 254;
 
-// The 8 neighbours, in a fixed order.
-#if defined(__CUDACC__)
-__host__ __device__
-#endif
-constexpr int kNbDy[8] = {-1, -1, -1, 0, 0, 1, 1, 1};
-#if defined(__CUDACC__)
-__host__ __device__
-#endif
-constexpr int kNbDx[8] = {-1, 0, 1, -1, 1, -1, 0, 1};
+// The 8 neighbours, in a fixed order (row-major, centre skipped); constant-folded in unrolled loops.
+PS_HD int nb_dy(int i) { return i < 3 ? -1 : (i < 5 ? 0 : 1); }
+PS_HD int nb_dx(int i) { return (i == 0 || i == 3 || i == 5) ? -1 : ((i == 1 || i == 6) ? 0 : 1); }
 
 PS_HD uint32_t float_bits(float v) {
 #if defined(__CUDA_ARCH__)
@@ -110,7 +104,7 @@ PS_HD uint32_t neighbours_with_level(const uint8_t* level, int64_t H, int64_t W,
   uint32_t mask = 0;
 PS_UNROLL
   for (int i = 0; i < 8; ++i) {
-    const int64_t yy = y + kNbDy[i], xx = x + kNbDx[i];
+    const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
     if (yy >= 0 && yy < H && xx >= 0 && xx < W && level[yy * W + xx] == want) mask |= (1u << i);
   }
   return mask;
@@ -123,13 +117,39 @@ PS_UNROLL
   return n;
 }
 
+// Loads of the level map. The forward passes update it in place while neighbours read it: a byte written in
+// the same pass reads as kUnfilled or k, never below k, so the result is the same either way; the loads and
+// stores of those bytes are relaxed atomics (CPU) or volatile (CUDA) to say so.
+struct LevelLoad {
+  PS_HD uint8_t operator()(const uint8_t* p) const {
+#if defined(__CUDA_ARCH__)
+    return *static_cast<const volatile uint8_t*>(p);
+#elif defined(__GNUC__)
+    return __atomic_load_n(p, __ATOMIC_RELAXED);
+#else
+    return *p;
+#endif
+  }
+};
+
+PS_HD void level_store(uint8_t* p, uint8_t v) {
+#if defined(__CUDA_ARCH__)
+  *static_cast<volatile uint8_t*>(p) = v;
+#elif defined(__GNUC__)
+  __atomic_store_n(p, v, __ATOMIC_RELAXED);
+#else
+  *p = v;
+#endif
+}
+
 // Bit i set when neighbour i of (y, x) is inside the plane and its level is below `k` (filled before pass k).
 PS_HD uint32_t neighbours_below(const uint8_t* level, int64_t H, int64_t W, int64_t y, int64_t x, int k) {
+  const LevelLoad load;
   uint32_t mask = 0;
   PS_UNROLL
   for (int i = 0; i < 8; ++i) {
-    const int64_t yy = y + kNbDy[i], xx = x + kNbDx[i];
-    if (yy >= 0 && yy < H && xx >= 0 && xx < W && level[yy * W + xx] < k) mask |= (1u << i);
+    const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
+    if (yy >= 0 && yy < H && xx >= 0 && xx < W && load(level + yy * W + xx) < k) mask |= (1u << i);
   }
   return mask;
 }
@@ -144,7 +164,7 @@ PS_HD void fill_mean(scalar_t* values, int64_t C, int64_t HW, int64_t W, int64_t
     acc_t s = acc_t(0);
     PS_UNROLL
     for (int i = 0; i < 8; ++i)
-      if ((mask >> i) & 1u) s += static_cast<acc_t>(v[p + kNbDy[i] * W + kNbDx[i]]);
+      if ((mask >> i) & 1u) s += static_cast<acc_t>(v[p + nb_dy(i) * W + nb_dx(i)]);
     values[c * HW + p] = static_cast<scalar_t>(s / n);
   }
 }
@@ -154,44 +174,37 @@ PS_HD void copy_pixel(scalar_t* dst, const scalar_t* src, int64_t C, int64_t HW,
   for (int64_t c = 0; c < C; ++c) dst[c * HW + p] = src[c * HW + p];
 }
 
-// True when the backward pass wrote an extra-gradient term E at pixel p: p was filled before pass F and has
-// a neighbour filled exactly one pass later.
-PS_HD bool has_extra(const uint8_t* level, int64_t H, int64_t W, int64_t y, int64_t x, int F) {
-  const uint8_t l = level[y * W + x];
-  if (l >= F) return false;  // also covers kUnfilled
-  return neighbours_with_level(level, H, W, y, x, static_cast<uint8_t>(l + 1)) != 0;
-}
-
 // Backward pass k (run for k = F .. 1) at a level-(k-1) pixel p: E[p] = sum over level-k neighbours q of
 // (grad[q] + E[q]) / n_q, where n_q is the number of level-(k-1) neighbours of q (those it averaged).
+// eflag[q] != 0 marks pixels whose E was written (by an earlier backward pass); this pass marks p.
 template <typename scalar_t, typename acc_t>
 PS_HD void fill_backward_pixel(const scalar_t* grad, acc_t* extra, int64_t C, int64_t HW, const uint8_t* level,
-                               int64_t H, int64_t W, int64_t y, int64_t x, int k, int F) {
+                               uint8_t* eflag, int64_t H, int64_t W, int64_t y, int64_t x, int k) {
   const int64_t p = y * W + x;
   if (level[p] != k - 1) return;
   const uint32_t m = neighbours_with_level(level, H, W, y, x, static_cast<uint8_t>(k));
   if (m == 0) return;
   acc_t w[8];
   bool e[8];
-PS_UNROLL
+  PS_UNROLL
   for (int i = 0; i < 8; ++i) {
     w[i] = acc_t(0);
     e[i] = false;
     if ((m >> i) & 1u) {
-      const int64_t yy = y + kNbDy[i], xx = x + kNbDx[i];
+      const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
       w[i] = acc_t(1) / static_cast<acc_t>(
                             popcount8(neighbours_with_level(level, H, W, yy, xx, static_cast<uint8_t>(k - 1))));
-      e[i] = has_extra(level, H, W, yy, xx, F);
+      e[i] = eflag[yy * W + xx] != 0;
     }
   }
   for (int64_t c = 0; c < C; ++c) {
     const scalar_t* g = grad + c * HW;
     const acc_t* ex = extra + c * HW;
     acc_t s = acc_t(0);
-PS_UNROLL
+    PS_UNROLL
     for (int i = 0; i < 8; ++i) {
       if ((m >> i) & 1u) {
-        const int64_t q = p + kNbDy[i] * W + kNbDx[i];
+        const int64_t q = p + nb_dy(i) * W + nb_dx(i);
         acc_t gq = static_cast<acc_t>(g[q]);
         if (e[i]) gq += ex[q];
         s += gq * w[i];
@@ -199,19 +212,20 @@ PS_UNROLL
     }
     extra[c * HW + p] = s;
   }
+  eflag[p] = 1;
 }
 
-// Final backward gather at source pixel p = (y, x): a winning source receives the total gradient of its
-// target t; an unfilled target at p itself (filled from the source) adds its own gradient.
+// Final backward gather at source pixel p = (y, x): a winning source (t >= 0) receives the total gradient of
+// its target t; an unfilled target at p itself (filled from the source) adds its own gradient.
 template <typename scalar_t, typename acc_t>
 PS_HD void gather_backward_pixel(const scalar_t* grad, const acc_t* extra, scalar_t* out, int64_t C, int64_t HW,
-                                 const uint8_t* level, int64_t H, int64_t W, int64_t y, int64_t x, int64_t t,
-                                 int F) {
+                                 const uint8_t* level, const uint8_t* eflag, int64_t W, int64_t y, int64_t x,
+                                 int64_t t, int F) {
   const int64_t p = y * W + x;
   const int64_t q = y * W + t;
   const bool won = t >= 0;
   const bool fallback = F > 0 && level[p] == kUnfilled;
-  const bool ext = won && has_extra(level, H, W, y, t, F);
+  const bool ext = won && eflag[q] != 0;
   for (int64_t c = 0; c < C; ++c) {
     acc_t s = acc_t(0);
     if (won) {

@@ -145,10 +145,11 @@ def test_degenerate_shapes(device, shape, fill_iters):
     assert out[0].shape == shape and out[2].shape == (shape[0], 1, *shape[2:])
 
 
-def test_wide_rows(device):
-    image, disp = random_render_inputs(1, 2, 3, 16384, seed=3, device=device, max_disp=400)
+@pytest.mark.parametrize("w", [16384, 40000])  # 40000 columns exceed a block's shared memory on CUDA
+def test_wide_rows(device, w):
+    image, disp = random_render_inputs(1, 2, 3, w, seed=3, device=device, max_disp=400)
     for bl in (1.0, -1.0):
-        assert_same(kernel(image, disp, bl, 4), reference.render(image, disp, bl, 4), where="W=16384")
+        assert_same(kernel(image, disp, bl, 4), reference.render(image, disp, bl, 4), where=f"W={w}")
 
 
 @pytest.mark.parametrize("dtype", DTYPES)

@@ -17,9 +17,9 @@
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <ATen/OpMathType.h>
-#include <ATen/cuda/CUDAContext.h>
 #include <c10/cuda/CUDAException.h>
 #include <c10/cuda/CUDAGuard.h>
+#include <c10/cuda/CUDAStream.h>
 #include <torch/library.h>
 
 #include <tuple>
@@ -85,19 +85,19 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
 
 template <typename img_t, typename disp_t>
 __global__ void fill_pass_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
-                                 img_t* __restrict__ out, disp_t* __restrict__ rdisp, uint8_t* level, int64_t N,
+                                 img_t* out, disp_t* rdisp, uint8_t* level, int64_t N,
                                  int64_t C, int64_t H, int64_t W, int k, bool last) {
   const int64_t HW = H * W;
   for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
     uint8_t* lev = level + (i / HW) * HW;
     const int64_t p = i % HW;
-    if (lev[p] != kUnfilled) continue;
+    if (LevelLoad()(lev + p) != kUnfilled) continue;
     const int64_t b = i / HW, y = p / W, x = p - y * W;
     const uint32_t m = neighbours_below(lev, H, W, y, x, k);
     if (m != 0) {
       fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
       fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
-      lev[p] = static_cast<uint8_t>(k);
+      level_store(lev + p, static_cast<uint8_t>(k));
     } else if (last) {
       copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
       copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
@@ -117,18 +117,18 @@ __global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict_
 template <typename img_t, typename disp_t>
 __global__ void fill_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
                                      at::opmath_type<img_t>* extra, at::opmath_type<disp_t>* extra_d,
-                                     const uint8_t* __restrict__ level, int64_t N, int64_t C, int64_t H, int64_t W,
-                                     int k, int F) {
+                                     const uint8_t* __restrict__ level, uint8_t* eflag, int64_t N, int64_t C,
+                                     int64_t H, int64_t W, int k) {
   const int64_t HW = H * W;
   for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
     const int64_t b = i / HW, p = i - b * HW;
     const uint8_t* lev = level + b * HW;
     if (lev[p] != k - 1) continue;
     const int64_t y = p / W, x = p - y * W;
-    fill_backward_pixel<img_t, at::opmath_type<img_t>>(grad + b * C * HW, extra + b * C * HW, C, HW, lev, H, W, y,
-                                                       x, k, F);
-    fill_backward_pixel<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, extra_d + b * HW, 1, HW, lev, H, W, y, x,
-                                                         k, F);
+    fill_backward_pixel<img_t, at::opmath_type<img_t>>(grad + b * C * HW, extra + b * C * HW, C, HW, lev,
+                                                       eflag + b * HW, H, W, y, x, k);
+    fill_backward_pixel<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, extra_d + b * HW, 1, HW, lev,
+                                                         eflag + b * HW, H, W, y, x, k);
   }
 }
 
@@ -136,7 +136,8 @@ template <typename img_t, typename disp_t>
 __global__ void gather_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
                                        const at::opmath_type<img_t>* extra, const at::opmath_type<disp_t>* extra_d,
                                        const disp_t* __restrict__ disp, const bool* __restrict__ valid,
-                                       const uint8_t* __restrict__ level, img_t* __restrict__ gimg,
+                                       const uint8_t* __restrict__ level, const uint8_t* __restrict__ eflag,
+                                       img_t* __restrict__ gimg,
                                        disp_t* __restrict__ gdisp, int64_t N, int64_t C, int64_t H, int64_t W,
                                        float baseline, int F) {
   const int64_t HW = H * W;
@@ -144,10 +145,11 @@ __global__ void gather_backward_kernel(const img_t* __restrict__ grad, const dis
     const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
     const int64_t t = valid[i] ? target_column(x, baseline, static_cast<float>(disp[i]), W) : -1;
     const uint8_t* lev = level + b * HW;
+    const uint8_t* ef = eflag + b * HW;
     gather_backward_pixel<img_t, at::opmath_type<img_t>>(grad + b * C * HW, extra + b * C * HW, gimg + b * C * HW,
-                                                         C, HW, lev, H, W, y, x, t, F);
+                                                         C, HW, lev, ef, W, y, x, t, F);
     gather_backward_pixel<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, extra_d + b * HW, gdisp + b * HW, 1,
-                                                           HW, lev, H, W, y, x, t, F);
+                                                           HW, lev, ef, W, y, x, t, F);
   }
 }
 
@@ -168,12 +170,13 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   if (N == 0) return {out, rdisp, hole, valid};
   const int F = effective_fill_iters(fill_iters, H, W);
   at::Tensor level = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
-  cudaStream_t stream = at::cuda::getCurrentCUDAStream();
+  cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
 
   // Row z-buffer in shared memory when it fits the block's opt-in limit, else in global scratch.
-  const cudaDeviceProp* prop = at::cuda::getCurrentDeviceProperties();
+  int smem_optin = 0;
+  C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, image.get_device()));
   const size_t row_bytes = static_cast<size_t>(W) * sizeof(unsigned long long);
-  const bool use_smem = row_bytes <= prop->sharedMemPerBlockOptin;
+  const bool use_smem = row_bytes <= static_cast<size_t>(smem_optin);
   at::Tensor scratch;
   if (!use_smem) scratch = at::empty({B * H * W}, image.options().dtype(at::kLong));
   const int64_t rows = B * H;
@@ -224,8 +227,9 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const int64_t N = B * H * W;
   if (N == 0) return {gimg, gdisp};
   const int F = effective_fill_iters(fill_iters, H, W);
-  cudaStream_t stream = at::cuda::getCurrentCUDAStream();
+  cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
   at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  at::Tensor eflag = at::zeros({B, 1, H, W}, hole.options().dtype(at::kByte));
   level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(), N, H, W,
                                                         F);
   C10_CUDA_KERNEL_LAUNCH_CHECK();
@@ -250,13 +254,14 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
           disp_acc* ed_p = F > 0 ? e_disp.data_ptr<disp_acc>() : nullptr;
           for (int k = F; k >= 1; --k) {
             fill_backward_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
-                grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(), N, C, H,
-                W, k, F);
+                grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(),
+                eflag.data_ptr<uint8_t>(), N, C, H, W, k);
             C10_CUDA_KERNEL_LAUNCH_CHECK();
           }
           gather_backward_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
               grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, disparity.data_ptr<disp_t>(),
-              valid.data_ptr<bool>(), level.data_ptr<uint8_t>(), gimg.data_ptr<img_t>(), gdisp.data_ptr<disp_t>(),
+              valid.data_ptr<bool>(), level.data_ptr<uint8_t>(), eflag.data_ptr<uint8_t>(), gimg.data_ptr<img_t>(),
+              gdisp.data_ptr<disp_t>(),
               N, C, H, W, static_cast<float>(baseline), F);
           C10_CUDA_KERNEL_LAUNCH_CHECK();
         });
