@@ -10,8 +10,8 @@ from pseudostereo.models import count_parameters, create_model, list_models, loa
 
 # Per-variant keyword arguments that keep CPU tests fast (fewer recurrent iterations); patterns match names.
 FAST_KWARGS = {
-    "monster*": dict(iters=2),
-    "gmstereo*": dict(),
+    "monster*": dict(iters=2, mutual_iters=1),
+    "gmstereo*regrefine*": dict(num_refine=1),
 }
 MODELS = list_models()
 
@@ -26,7 +26,10 @@ def _build(name: str, **kw) -> torch.nn.Module:
     return create_model(name, **kwargs)
 
 
-def _pair(b=1, h=64, w=128, seed=0):
+H, W = 32, 64  # small enough for the 3-D and recurrent models on 2 CPU cores
+
+
+def _pair(b=1, h=H, w=W, seed=0):
     g = torch.Generator().manual_seed(seed)
     left = torch.rand(b, 3, h, w, generator=g)
     # a right view shifted by 4 px, so the pair is a plausible stereo pair
@@ -35,7 +38,7 @@ def _pair(b=1, h=64, w=128, seed=0):
 
 
 def test_registry_lists_every_family():
-    for family in ("tiny",):
+    for family in ("tiny", "psmnet", "gmstereo*", "monster*"):
         assert list_models(family), f"no model registered for {family}"
     assert list_models("tiny") == ["tiny"]
     assert list_models("no_such_model*") == []
@@ -58,7 +61,7 @@ def test_eval_forward_shape_finite_nonnegative(name):
     left, right = _pair(b=2)
     with torch.no_grad():
         disp = model(left, right)
-    assert disp.shape == (2, 1, 64, 128)
+    assert disp.shape == (2, 1, H, W)
     assert disp.dtype == torch.float32
     assert torch.isfinite(disp).all()
     assert (disp >= 0).all()
@@ -71,7 +74,7 @@ def test_train_mode_returns_full_res_list_and_every_parameter_gets_gradient(name
     preds = model(left, right)
     assert isinstance(preds, list) and len(preds) >= 1
     for p in preds:
-        assert p.shape == (1, 1, 64, 128)
+        assert p.shape == (1, 1, H, W)
         assert torch.isfinite(p).all()
     loss = sum(p.mean() for p in preds)
     loss.backward()
@@ -115,10 +118,10 @@ def test_state_dict_round_trip(name, tmp_path):
 @pytest.mark.parametrize("name", MODELS)
 def test_odd_input_size_is_padded_and_cropped(name):
     model = _build(name).eval()
-    left, right = _pair(h=45, w=83)
+    left, right = _pair(h=29, w=51)
     with torch.no_grad():
         disp = model(left, right)
-    assert disp.shape == (1, 1, 45, 83)
+    assert disp.shape == (1, 1, 29, 51)
     assert torch.isfinite(disp).all()
 
 
@@ -213,3 +216,63 @@ def test_bench_synthetic_pair_is_consistent():
     # background-only rows (outside the box): disparity is constant; find it by brute force
     errs = [(warp_right_to_left(right, torch.full((1, 1, 64, 256), float(d)))[..., :8, 60:] - left[..., :8, 60:]).abs().mean() for d in range(0, 60)]
     assert min(errs) < 0.05
+
+
+def _to_depth_anything_format(model) -> dict:
+    """The mono branch of ``model`` written with Depth-Anything-V2's key names, as its release files are."""
+    out = {}
+    for k, v in model.state_dict().items():
+        if k.startswith("mono.encoder."):
+            out["pretrained." + k[len("mono.encoder."):]] = v.clone()
+        elif k.startswith("mono.head."):
+            out["depth_head." + k[len("mono.head."):]] = v.clone()
+    dim = model.mono.encoder.dim
+    out["pretrained.mask_token"] = torch.zeros(1, dim)  # present in the release, unused at inference
+    feat = model.mono.head.scratch.output_conv1.in_channels
+    for conv in ("conv1", "conv2"):  # the release's never-used first unit of refinenet4
+        out[f"depth_head.scratch.refinenet4.resConfUnit1.{conv}.weight"] = torch.zeros(feat, feat, 3, 3)
+        out[f"depth_head.scratch.refinenet4.resConfUnit1.{conv}.bias"] = torch.zeros(feat)
+    return out
+
+
+def test_monster_loads_depth_anything_v2_file_with_remapping(tmp_path):
+    torch.manual_seed(1)
+    src = create_model("monster", iters=1, mutual_iters=1)
+    ckpt = _to_depth_anything_format(src)
+    # the release stores position embeddings for a 37 x 37 grid; write a 20 x 20 one to exercise resampling
+    pos = ckpt["pretrained.pos_embed"]
+    grid = torch.nn.functional.interpolate(pos[:, 1:].reshape(1, 37, 37, -1).permute(0, 3, 1, 2), size=(20, 20))
+    ckpt_resampled = dict(ckpt, **{"pretrained.pos_embed": torch.cat((pos[:, :1], grid.flatten(2).transpose(1, 2)), 1)})
+    path = tmp_path / "depth_anything_v2_small.pth"
+    torch.save(ckpt, path)
+    torch.manual_seed(2)
+    dst = create_model("monster", iters=1, mutual_iters=1)
+    stereo_before = {k: v.clone() for k, v in dst.state_dict().items() if not k.startswith("mono.")}
+    dst.load_depth_anything(path)
+    for k, v in dst.state_dict().items():
+        if k.startswith("mono."):
+            torch.testing.assert_close(v, src.state_dict()[k], msg=k)
+        else:
+            torch.testing.assert_close(v, stereo_before[k], msg=k)
+    src.eval(), dst.eval()
+    x = torch.rand(1, 3, 56, 112)
+    with torch.no_grad():
+        torch.testing.assert_close(dst.run_mono(x)[0], src.run_mono(x)[0])
+    # resampled grid loads (shape adapted), a wrong layout is rejected naming the file
+    path2 = tmp_path / "resampled.pth"
+    torch.save(ckpt_resampled, path2)
+    dst.load_depth_anything(path2)
+    assert dst.mono.encoder.pos_embed.shape == src.mono.encoder.pos_embed.shape
+    vits = create_model("monster_vits", iters=1, mutual_iters=0)
+    with pytest.raises(ValueError, match="depth_anything_v2_small.pth"):
+        vits.load_depth_anything(path)
+
+
+def test_published_parameter_counts():
+    n1 = count_parameters(create_model("gmstereo_scale1"))
+    n2 = count_parameters(create_model("gmstereo_scale2_regrefine3"))
+    assert abs(n1 - 4.7e6) / 4.7e6 < 0.02, n1
+    assert abs(n2 - 7.4e6) / 7.4e6 < 0.02, n2
+    # Depth-Anything-V2-Small is published as 24.8 M parameters; our mono branch omits two unused tensors
+    mono = count_parameters(create_model("monster_vits", iters=1).mono)
+    assert abs(mono - 24.8e6) / 24.8e6 < 0.01, mono

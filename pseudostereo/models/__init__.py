@@ -6,7 +6,7 @@ from .layers import StereoModel, count_parameters
 from .registry import create_model, is_model, list_models, model_entrypoint, register_model
 from .weights import load_weights
 
-from . import gmstereo, psmnet, tiny  # noqa: E402,F401  (each family registers its variants on import)
+from . import gmstereo, monster, psmnet, tiny  # noqa: E402,F401  (each family registers its variants on import)
 
 __all__ = [
     "StereoModel",

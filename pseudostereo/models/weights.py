@@ -69,7 +69,10 @@ def load_weights(model: nn.Module, path: str | os.PathLike, strict: bool = True)
     state = read_state_dict(path)
     remap = getattr(model, "remap_state_dict", None)
     if callable(remap):
-        state = remap(state)
+        try:
+            state = remap(state)
+        except ValueError as exc:
+            raise ValueError(f"weights file {path}: {exc}") from exc
     own = model.state_dict()
     bad_shapes = [
         f"{k}: file {tuple(v.shape)} vs model {tuple(own[k].shape)}"
