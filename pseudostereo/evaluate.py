@@ -324,6 +324,10 @@ def _dataset_kwargs(args) -> dict:
         return kw
     if args.num is not None or args.size is not None:
         raise _cli_error("--num and --size apply to --dataset synthetic only")
+    if args.gt is not None:
+        if not args.dataset.startswith("kitti"):
+            raise _cli_error("--gt applies to --dataset kitti2012 / kitti2015 only")
+        return {"gt": args.gt}
     return {}
 
 
@@ -460,6 +464,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--split", default="training", help="dataset split (default: training)")
     p.add_argument("--json", help="write every number, the protocol and the versions to this file")
     p.add_argument("--save-vis", metavar="DIR", help="write one panel PNG per sample here")
+    p.add_argument("--gt", choices=("occ", "noc"), default=None,
+                   help="KITTI: which GT the frames must have: occ (default; All and, where present, Noc) "
+                   "or noc (Noc only, for frames with a noc map but no occ map)")
     p.add_argument("--max-disp", type=float, default=None,
                    help="dense datasets: score only d_gt < MAX_DISP (SceneFlow default 192)")
     p.add_argument("--device", default="cpu", help="device for --checkpoint (default: cpu)")

@@ -168,3 +168,115 @@ def test_export_kitti_writes_devkit_pngs_and_zip(tmp_path):
     bad = [dict(samples[0], meta={"name": "frame1"})]
     with pytest.raises(ValueError, match="NNNNNN_10"):
         E.export_kitti(bad, lambda s: preds["000000_10"], tmp_path / "bad")
+
+
+# ---------------------------------------------------------------------------------------------- KITTI layout
+def _write_kitti2015_fixture(root: Path, h=16, w=48):
+    """Two training frames (occ + noc GT, obj_map) and two testing frames in the KITTI 2015 layout.
+    GT: background 8 px on the left half rising to 30 px (an object, obj_map 1) on the right; sparse rows."""
+    import cv2
+
+    rng = np.random.default_rng(1)
+    gts = []
+    for split in ("training", "testing"):
+        for i in range(2):
+            name = f"{i:06d}_10.png"
+            io.write_image(root / split / "image_2" / name, rng.random((3, h, w)))
+            io.write_image(root / split / "image_3" / name, rng.random((3, h, w)))
+            if split == "testing":
+                continue
+            d = np.full((h, w), 8.0 + i, np.float32)
+            d[:, w // 2 :] = 30.0
+            valid = np.ones((h, w), bool)
+            valid[::3] = False  # rows without GT
+            noc = valid.copy()
+            noc[:, w // 2 - 6 : w // 2] = False  # hidden left of the object
+            io.write_kitti_disparity(root / split / "disp_occ_0" / name, d, valid)
+            io.write_kitti_disparity(root / split / "disp_noc_0" / name, d, noc)
+            obj = np.zeros((h, w), np.uint8)
+            obj[:, w // 2 :] = 1
+            (root / split / "obj_map").mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(root / split / "obj_map" / name), obj)
+            gts.append((d, valid, noc, obj))
+    return gts
+
+
+def test_eval_cli_kitti2015_fixture_layout(tmp_path):
+    pytest.importorskip("pseudostereo.data.kitti")
+    gts = _write_kitti2015_fixture(tmp_path / "kitti")
+    preds = []
+    for i, (d, _v, _n, _o) in enumerate(gts):
+        p = d.copy()
+        p[:, :4] += 5.0  # background outliers (5 px > 3 px and > 5 % of 8-9 px)
+        p[:, -2:] += 2.0  # foreground: 2 px, not an outlier
+        p[0, 10:20] = 0.0  # no estimate there: completed from its neighbours (both equal d)
+        pv = np.ones_like(p, bool)
+        pv[0, 10:20] = False
+        io.write_kitti_disparity(tmp_path / "pred" / "disp_0" / f"{i:06d}_10.png", p, pv)
+        preds.append(p)
+    rc = cli.main(["eval", "--dataset", "kitti2015", "--root", str(tmp_path / "kitti"), "--pred-dir",
+                   str(tmp_path / "pred"), "--json", str(tmp_path / "r.json")])
+    assert rc == 0
+    r = json.loads((tmp_path / "r.json").read_text())["result"]
+    g = r["groups"]
+    # hand count per image: GT rows = 16 - 6 = 10; bg outliers 4 px per row; fg pixels 24 per row
+    n_all = 2 * 10 * 48
+    assert g["All"]["n_pixels"] == n_all
+    assert g["All"]["D1-all"] == pytest.approx(100 * 2 * 10 * 4 / n_all)
+    assert g["All"]["D1-bg"] == pytest.approx(100 * 4 / 24) and g["All"]["D1-fg"] == 0.0
+    assert g["Noc"]["D1-bg"] == pytest.approx(100 * 4 / 18)  # 6 bg pixels per row are occluded
+    assert g["All"]["Density"] == 100.0  # row 0 (the holes) has no GT
+    assert r["protocol"] == "kitti2015" and r["n_images"] == 2
+
+
+def test_export_kitti_cli_fixture_and_round_trip(tmp_path):
+    pytest.importorskip("pseudostereo.data.kitti")
+    pytest.importorskip("pseudostereo.checkpoint")
+    _write_kitti2015_fixture(tmp_path / "kitti")
+    model = _tiny_checkpoint(tmp_path / "tiny.pt")
+    rc = cli.main(["export-kitti", "--checkpoint", str(tmp_path / "tiny.pt"), "--root", str(tmp_path / "kitti"),
+                   "--benchmark", "2015", "--out", str(tmp_path / "sub")])
+    assert rc == 0
+    with zipfile.ZipFile(tmp_path / "sub" / "submission.zip") as z:
+        assert sorted(z.namelist()) == ["disp_0/000000_10.png", "disp_0/000001_10.png"]
+    from pseudostereo.data import build_dataset
+
+    s = build_dataset("kitti2015", root=tmp_path / "kitti", split="testing")[1]
+    with torch.no_grad():
+        ref = model(s["left"][None], s["right"][None])[0, 0].numpy()
+    d, v = io.read_kitti_disparity(tmp_path / "sub" / "disp_0" / "000001_10.png")
+    assert d.shape == (16, 48) and v.all()
+    assert np.abs(d - np.maximum(ref, 1 / 256)).max() <= 1 / 512 + 1e-6  # the encoding's rounding
+    # the submission folder evaluates as predictions (here against the training GT of the same names)
+    assert cli.main(["eval", "--dataset", "kitti2015", "--root", str(tmp_path / "kitti"),
+                     "--pred-dir", str(tmp_path / "sub")]) == 0
+
+
+# ---------------------------------------------------------------------------------------------- shared data
+needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason=f"shared data not found at {SHARED}")
+
+
+@needs_shared
+@pytest.mark.parametrize("bench", ["kitti2015", "kitti2012"])
+def test_eval_shared_kitti_gt_as_prediction_and_sgbm(tmp_path, bench):
+    pytest.importorskip("pseudostereo.data.kitti")
+    from pseudostereo.data import build_dataset
+
+    root = SHARED / bench
+    ds = build_dataset(bench, root=root)
+    for s in ds:  # the GT itself as a sparse submission: completion fills the rest, GT pixels score 0
+        io.write_kitti_disparity(tmp_path / "gt" / f"{s['meta']['name']}.png", s["disp"][0], s["valid"][0])
+    assert cli.main(["eval", "--dataset", bench, "--root", str(root), "--pred-dir", str(tmp_path / "gt"),
+                     "--json", str(tmp_path / "gt.json")]) == 0
+    g = json.loads((tmp_path / "gt.json").read_text())["result"]["groups"]
+    if bench == "kitti2015":
+        assert g["All"]["D1-all"] == 0.0 and g["All"]["Density"] == 100.0 and g["All"]["EPE"] == 0.0
+    else:
+        assert g["All"]["Out-All@2px"] == 0.0 and g["All"]["Avg-All"] == 0.0
+    assert cli.main(["eval", "--dataset", bench, "--root", str(root), "--baseline", "sgbm", "--limit", "1",
+                     "--json", str(tmp_path / "sgbm.json"), "--save-vis", str(tmp_path / "vis")]) == 0
+    r = json.loads((tmp_path / "sgbm.json").read_text())
+    grp = r["result"]["groups"]["All"]
+    assert 0 < grp["Density"] < 100  # SGBM leaves its left border strip empty
+    assert r["source"]["baseline"] == "opencv-sgbm"
+    assert len(list((tmp_path / "vis").glob("*.png"))) == 1

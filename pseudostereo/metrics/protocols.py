@@ -74,6 +74,12 @@ def _mask(sample, key, shape):
     return m
 
 
+def _gt_is_noc(sample) -> bool:
+    """True when the loader put the noc map in ``disp`` / ``valid`` (KITTI loaders with ``gt="noc"``,
+    ``meta["gt"] == "noc"``): then there is no "All" GT to score."""
+    return str((sample.get("meta") or {}).get("gt", "")) == "noc"
+
+
 class _Base:
     name = "base"
     rule = ""
@@ -116,7 +122,7 @@ class Kitti2015Protocol(_Base):
         g = _gt(sample)
         d, pv = _completed(pred, pred_valid, g.shape)
         masks = {}
-        if "valid" in sample and not (sample.get("meta") or {}).get("gt_is_noc", False):
+        if "valid" in sample and not _gt_is_noc(sample):
             masks["All"] = _mask(sample, "valid", g.shape)
         if "noc" in sample:
             masks["Noc"] = _mask(sample, "noc", g.shape)
@@ -208,7 +214,7 @@ class Kitti2012Protocol(_Base):
         masks = {}
         if "noc" in sample:
             masks["Noc"] = _mask(sample, "noc", g.shape)
-        if "valid" in sample and not (sample.get("meta") or {}).get("gt_is_noc", False):
+        if "valid" in sample and not _gt_is_noc(sample):
             masks["All"] = _mask(sample, "valid", g.shape)
         if not masks:
             raise ValueError(f"sample {_sample_name(sample)!r} has neither 'valid' nor 'noc' to evaluate on")
