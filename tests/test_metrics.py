@@ -215,3 +215,12 @@ def test_protocol_rejects_wrong_size_and_unknown_dataset():
         p.add(np.zeros((2, 2)), _sample(np.zeros((2, 3)), np.ones((2, 3), bool)))
     with pytest.raises(ValueError, match="dataset must be one of"):
         M.build_protocol("kitti2030")
+
+
+def test_kitti_noc_only_samples_score_noc_group_only():
+    gt = np.full((1, 4), 20.0)
+    s = _sample(gt, np.ones_like(gt, bool), np.ones_like(gt, bool))
+    s["meta"]["gt"] = "noc"  # a KITTI loader with gt="noc": disp / valid come from the noc map
+    for proto in (M.Kitti2015Protocol(), M.Kitti2012Protocol()):
+        proto.add(gt + 4.0, s)
+        assert list(proto.result()["groups"]) == ["Noc"]
