@@ -14,6 +14,7 @@ import sys
 COMMAND_MODULES = [
     "pseudostereo.train_cli",
     "pseudostereo.evaluate",
+    "pseudostereo.data.commands",
 ]
 
 
