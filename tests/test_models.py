@@ -276,3 +276,57 @@ def test_published_parameter_counts():
     # Depth-Anything-V2-Small is published as 24.8 M parameters; our mono branch omits two unused tensors
     mono = count_parameters(create_model("monster_vits", iters=1).mono)
     assert abs(mono - 24.8e6) / 24.8e6 < 0.01, mono
+
+
+# ---- known answers of the shared building blocks ------------------------------------------------
+def test_correlation_and_warp_follow_the_disparity_convention():
+    from pseudostereo.models.layers import correlation_2d, warp_right_to_left
+
+    g = torch.Generator().manual_seed(0)
+    fl = torch.randn(1, 16, 4, 40, generator=g)
+    fr = torch.roll(fl, shifts=-3, dims=3)  # left x matches right x - 3
+    corr = correlation_2d(fl, fr, 8)
+    assert corr.shape == (1, 8, 4, 40)
+    assert (corr[..., 8:-8].argmax(1) == 3).all()
+    warped = warp_right_to_left(fr, torch.full((1, 1, 4, 40), 3.0))
+    torch.testing.assert_close(warped[..., 3:], fl[..., 3:])
+
+
+def test_soft_argmin_and_convex_upsample_known_values():
+    from pseudostereo.models.layers import convex_upsample, soft_argmin
+
+    logits = torch.full((1, 5, 2, 2), -1e4)
+    logits[:, 3] = 0
+    torch.testing.assert_close(soft_argmin(logits), torch.full((1, 1, 2, 2), 3.0))
+    disp = torch.full((1, 1, 3, 4), 2.0)
+    up = convex_upsample(disp, torch.randn(1, 9 * 16, 3, 4), 4)
+    assert up.shape == (1, 1, 12, 16)
+    torch.testing.assert_close(up[..., 4:8, 4:12], torch.full((1, 1, 4, 8), 8.0))  # interior: 4 x 2 px
+
+
+def test_gmstereo_global_matching_recovers_shift_and_respects_max_disp():
+    from pseudostereo.models.gmstereo import global_matching, local_matching
+
+    g = torch.Generator().manual_seed(0)
+    f0 = 10 * torch.randn(1, 32, 3, 30, generator=g)
+    f1 = torch.roll(f0, shifts=-4, dims=3)
+    d = global_matching(f0, f1, max_disp=10)
+    torch.testing.assert_close(d[..., 6:], torch.full_like(d[..., 6:], 4.0), atol=1e-3, rtol=0)
+    assert (global_matching(f0, f1, max_disp=2) <= 2 + 1e-5).all()
+    # local matching: right features already warped by disparity 3, residual +1 to reach 4
+    # f1_warped[x] = f0[x + 1]: left x matches warped x - 1, i.e. one pixel more disparity than the estimate
+    f1_warped = torch.roll(f0, shifts=-1, dims=3)
+    res = local_matching(f0, f1_warped, radius=2)
+    torch.testing.assert_close(res[..., 3:-3], torch.full_like(res[..., 3:-3], 1.0), atol=1e-3, rtol=0)
+
+
+def test_monster_lookup_interpolates_along_disparity():
+    from pseudostereo.models.monster import _lookup, align_scale_shift
+
+    vol = torch.arange(6.0).view(1, 1, 6, 1, 1).expand(1, 1, 6, 2, 2).contiguous()  # value = candidate index
+    out = _lookup(vol, torch.full((1, 1, 2, 2), 2.25), radius=1)
+    torch.testing.assert_close(out[0, :, 0, 0], torch.tensor([1.25, 2.25, 3.25]))
+    out = _lookup(vol, torch.full((1, 1, 2, 2), 0.0), radius=1)
+    assert out[0, 0, 0, 0] == 0  # candidate -1 is outside the volume
+    mono = torch.rand(2, 1, 4, 5)
+    torch.testing.assert_close(align_scale_shift(mono, 3 * mono + 2), 3 * mono + 2, atol=1e-4, rtol=0)

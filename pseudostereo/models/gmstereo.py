@@ -49,7 +49,7 @@ class GMStereoConfig:
     corr_radius: tuple[int, ...] = (-1,)  #: -1 = global matching, else local radius, per scale
     prop_radius: tuple[int, ...] = (-1,)  #: -1 = global propagation, else local radius, per scale
     num_refine: int = 0  #: local regression refinement iterations (0 = convex upsampling only)
-    max_disp: int = 400  #: documented bound: global matching can return any disparity within the image
+    max_disp: int = 400  #: global matching only considers disparities up to this (pixels, input resolution)
 
     def __post_init__(self) -> None:
         if self.num_scales not in (1, 2):
@@ -285,13 +285,16 @@ class _SelfAttnPropagation(nn.Module):
 # ------------------------------------------------------------------------------------------------
 # matching
 # ------------------------------------------------------------------------------------------------
-def global_matching(f0, f1):
-    """Softmax over the candidates x1 <= x0 on the same row: disparity [B, 1, h, w] (pixels at 1/s)."""
+def global_matching(f0, f1, max_disp: float):
+    """Softmax over the candidates ``x0 - max_disp <= x1 <= x0`` on the same row (``max_disp`` in pixels at
+    this resolution): disparity [B, 1, h, w] (pixels at this resolution)."""
     b, c, h, w = f0.shape
     a = f0.permute(0, 2, 3, 1)  # [B, h, w, C]
     bt = f1.permute(0, 2, 1, 3)  # [B, h, C, w]
     corr = (a @ bt) / math.sqrt(c)  # [B, h, w0, w1]
-    invalid = torch.triu(torch.ones(w, w, dtype=torch.bool, device=f0.device), diagonal=1)  # x1 > x0
+    x = torch.arange(w, device=f0.device)
+    d = x.view(w, 1) - x.view(1, w)  # candidate disparity x0 - x1
+    invalid = (d < 0) | (d > max_disp)
     corr = corr.float().masked_fill(invalid, float("-inf"))
     prob = torch.softmax(corr, dim=-1)
     xs = torch.arange(w, device=f0.device, dtype=prob.dtype)
@@ -422,7 +425,7 @@ class GMStereo(StereoModel):
             f0, f1 = add_position(f0, f1, cfg.attn_splits[s], cfg.feature_channels)
             f0, f1 = self.transformer(f0, f1, cfg.attn_splits[s])
             if cfg.corr_radius[s] < 0:
-                match = global_matching(f0, f1)
+                match = global_matching(f0, f1, cfg.max_disp / factor)
             else:
                 match = local_matching(f0, f1, cfg.corr_radius[s])
             disp = match if disp is None else disp + match
