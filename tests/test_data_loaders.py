@@ -334,3 +334,21 @@ def test_root_from_environment(tmp_path, monkeypatch):
     monkeypatch.setenv("PSEUDOSTEREO_DATA", str(tmp_path))
     (tmp_path / "pairs").rename(tmp_path / "folder")
     assert resolve_root("folder") == tmp_path / "folder"
+
+
+def test_image_cache_decodes_each_file_once(tmp_path, monkeypatch):
+    _kitti2015(tmp_path)
+    plain = build_dataset("kitti2015", root=tmp_path)
+    ref = [plain[i] for i in range(len(plain))]
+    cached = build_dataset("kitti2015", root=tmp_path, cache=True)
+    calls = []
+    real = io.decode_image
+    monkeypatch.setattr(io, "decode_image", lambda p: calls.append(p) or real(p))
+    for _ in range(3):
+        for i in range(len(cached)):
+            s, r = cached[i], ref[i]
+            assert torch.equal(s["left"], r["left"]) and torch.equal(s["right"], r["right"])
+    assert len(calls) == 2 * len(cached)
+    s = cached[0]
+    s["left"] += 1  # samples are copies: the cache is not modified
+    assert torch.equal(cached[0]["left"], plain[0]["left"])

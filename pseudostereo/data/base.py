@@ -26,19 +26,33 @@ class StereoDataset(Dataset):
         root: dataset root folder.
         split: split name (loader-specific).
         transform: optional callable applied to each sample (e.g. ``TrainPipeline``).
+        cache: keep decoded images in memory (as stored, uint8: about 1.4 MB per KITTI image) so that later
+            epochs skip PNG decoding; each DataLoader worker holds its own cache (use persistent workers).
     """
 
     name = "stereo"
     layout = ""  # one-line description of the expected layout, used in error messages
 
-    def __init__(self, root, split: str, transform=None):
+    def __init__(self, root, split: str, transform=None, cache: bool = False):
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(f"{self.name}: dataset root {self.root} does not exist or is not a folder "
                                     f"(expected layout: {self.layout})")
         self.split = split
         self.transform = transform
+        self.cache = bool(cache)
+        self._images: dict[str, np.ndarray] = {}
         self.entries: list[dict] = []
+
+    def read_image(self, path) -> torch.Tensor:
+        """float32 [3, H, W] RGB in [0, 1], from the cache of decoded images when ``cache`` is on."""
+        if not self.cache:
+            return image_tensor(path)
+        key = str(path)
+        raw = self._images.get(key)
+        if raw is None:
+            raw = self._images[key] = io.decode_image(path)
+        return torch.from_numpy(io.image_to_float(raw))
 
     def _require_entries(self, where: Path) -> None:
         if not self.entries:

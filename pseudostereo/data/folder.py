@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .base import StereoDataset, check_sizes, image_tensor
+from .base import StereoDataset, check_sizes
 
 __all__ = ["FolderPairs", "IMAGE_EXTS"]
 
@@ -34,8 +34,8 @@ class FolderPairs(StereoDataset):
     layout = "ROOT/left/NAME.png + ROOT/right/NAME.png (matching names), or a list file of 'LEFT RIGHT' lines"
 
     def __init__(self, root, split: str = "training", left_dir: str = "left", right_dir: str = "right",
-                 list_file=None, transform=None):
-        super().__init__(root, split, transform)
+                 list_file=None, transform=None, cache: bool = False):
+        super().__init__(root, split, transform, cache)
         if list_file is not None:
             lf = Path(list_file)
             lf = lf if lf.is_absolute() else self.root / lf
@@ -68,7 +68,7 @@ class FolderPairs(StereoDataset):
         self._require_entries(ldir)
 
     def load(self, e: dict) -> dict:
-        s = {"left": image_tensor(e["left"]), "right": image_tensor(e["right"])}
+        s = {"left": self.read_image(e["left"]), "right": self.read_image(e["right"])}
         if s["left"].shape != s["right"].shape:
             raise ValueError(f"folder: {e['right']} has size {tuple(s['right'].shape[-2:])}, but {e['left']} "
                              f"has size {tuple(s['left'].shape[-2:])}")

@@ -32,6 +32,8 @@ __all__ = [
     "read_dsp5",
     "write_dsp5",
     "read_image",
+    "decode_image",
+    "image_to_float",
     "read_grey",
     "write_image",
     "read_disparity",
@@ -260,27 +262,36 @@ def read_image(path: PathLike) -> np.ndarray:
     8-bit files are divided by 255, 16-bit files by 65535; grey images are replicated to three channels,
     an alpha channel is dropped, palette PNGs are expanded to their colours.
     """
+    return image_to_float(decode_image(path))
+
+
+def decode_image(path: PathLike) -> np.ndarray:
+    """Decode an image file to its stored integers: [H, W, 3] RGB, uint8 or uint16 (float32 for float files).
+
+    Grey images are replicated to three channels and alpha is dropped, as in :func:`read_image`; this is the
+    compact form a loader may cache (:func:`image_to_float` converts it).
+    """
     img = _imread(path, cv2.IMREAD_UNCHANGED)
     if img.ndim == 3 and img.shape[2] == 1:
         img = img[:, :, 0]
-    if img.dtype == np.uint8:
-        scale = 255.0
-    elif img.dtype == np.uint16:
-        scale = 65535.0
-    elif img.dtype == np.float32:
-        scale = 1.0
-    else:
+    if img.dtype not in (np.uint8, np.uint16, np.float32):
         raise ValueError(f"{path}: unsupported image dtype {img.dtype}")
     if img.ndim == 2:
         # palette PNGs come back as 3-channel from IMREAD_UNCHANGED; a 2-D result is true greyscale
-        rgb = np.repeat(img[None], 3, axis=0)
-    elif img.shape[2] == 3:
-        rgb = img[:, :, ::-1].transpose(2, 0, 1)
-    elif img.shape[2] == 4:
-        rgb = img[:, :, 2::-1].transpose(2, 0, 1)
-    else:
-        raise ValueError(f"{path}: unsupported number of channels {img.shape[2]}")
-    out = np.ascontiguousarray(rgb, dtype=np.float32)
+        return np.repeat(img[:, :, None], 3, axis=2)
+    if img.shape[2] == 3:
+        return np.ascontiguousarray(img[:, :, ::-1])
+    if img.shape[2] == 4:
+        return np.ascontiguousarray(img[:, :, 2::-1])
+    raise ValueError(f"{path}: unsupported number of channels {img.shape[2]}")
+
+
+def image_to_float(img: np.ndarray) -> np.ndarray:
+    """[H, W, 3] uint8 / uint16 / float32 RGB -> float32 [3, H, W] in [0, 1] (a new array)."""
+    scale = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0, np.dtype(np.float32): 1.0}.get(img.dtype)
+    if scale is None or img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"image must be [H, W, 3] uint8, uint16 or float32, got {img.dtype} {img.shape}")
+    out = np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32)
     if scale != 1.0:
         out *= np.float32(1.0 / scale)
     return out

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from . import io
-from .base import StereoDataset, check_policy, check_sizes, image_tensor, map_tensor, mask_tensor
+from .base import StereoDataset, check_policy, check_sizes, map_tensor, mask_tensor
 
 __all__ = ["KITTI2012", "KITTI2015"]
 
@@ -35,8 +35,8 @@ class _KITTI(StereoDataset):
     splits = ("training", "testing")
 
     def __init__(self, root, split: str = "training", gt: str | None = "auto", missing_gt: str = "skip",
-                 frames: str = "_10", transform=None):
-        super().__init__(root, split, transform)
+                 frames: str = "_10", transform=None, cache: bool = False):
+        super().__init__(root, split, transform, cache)
         if split not in self.splits:
             raise ValueError(f"{self.name}: split must be one of {self.splits}, got {split!r}")
         if gt == "auto":
@@ -73,7 +73,7 @@ class _KITTI(StereoDataset):
         self._require_entries(base)
 
     def load(self, e: dict) -> dict:
-        left, right = image_tensor(e["left"]), image_tensor(e["right"])
+        left, right = self.read_image(e["left"]), self.read_image(e["right"])
         s = {"left": left, "right": right}
         paths = {"left": e["left"], "right": e["right"]}
         if self.gt == "occ" and e["occ"] is not None:
@@ -123,6 +123,6 @@ class KITTI2012(_KITTI):
     occ_dir, noc_dir = "disp_occ", "disp_noc"
 
     def __init__(self, root, split: str = "training", gt: str | None = "auto", missing_gt: str = "skip",
-                 color: bool = True, frames: str = "_10", transform=None):
+                 color: bool = True, frames: str = "_10", transform=None, cache: bool = False):
         self.left_dir, self.right_dir = ("colored_0", "colored_1") if color else ("image_0", "image_1")
-        super().__init__(root, split, gt=gt, missing_gt=missing_gt, frames=frames, transform=transform)
+        super().__init__(root, split, gt=gt, missing_gt=missing_gt, frames=frames, transform=transform, cache=cache)

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from . import io
-from .base import StereoDataset, check_policy, check_sizes, image_tensor, map_tensor, mask_tensor
+from .base import StereoDataset, check_policy, check_sizes, map_tensor, mask_tensor
 
 __all__ = ["Middlebury", "read_calib"]
 
@@ -73,8 +73,8 @@ class Middlebury(StereoDataset):
               "2014: ROOT[/<split>]/<scene>/im0.png, im1.png, disp0GT.pfm, mask0nocc.png, calib.txt")
 
     def __init__(self, root, split: str = "training", format: str = "auto", scenes=None,
-                 missing_gt: str = "skip", transform=None):
-        super().__init__(root, split, transform)
+                 missing_gt: str = "skip", transform=None, cache: bool = False):
+        super().__init__(root, split, transform, cache)
         if format not in ("auto", "v2", "2014"):
             raise ValueError(f"middlebury: format must be 'auto', 'v2' or '2014', got {format!r}")
         check_policy(missing_gt)
@@ -128,7 +128,7 @@ class Middlebury(StereoDataset):
                 "mask": self._opt(d / "mask0nocc.png"), "calib": self._opt(d / "calib.txt")}
 
     def load(self, e: dict) -> dict:
-        s = {"left": image_tensor(e["left"]), "right": image_tensor(e["right"])}
+        s = {"left": self.read_image(e["left"]), "right": self.read_image(e["right"])}
         paths = {"left": e["left"], "right": e["right"]}
         meta = {"dataset": self.name, "name": e["name"], "format": e["format"]}
         if e["format"] == "v2":

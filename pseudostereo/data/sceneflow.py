@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from . import io
-from .base import StereoDataset, check_sizes, image_tensor, map_tensor, mask_tensor
+from .base import StereoDataset, check_sizes, map_tensor, mask_tensor
 
 __all__ = ["SceneFlow", "SUBSETS"]
 
@@ -55,8 +55,8 @@ class SceneFlow(StereoDataset):
               "ROOT/FlyingThings3D/disparity/.../{left,right}/NNNN.pfm (Monkaa, Driving likewise)")
 
     def __init__(self, root, split: str = "training", subsets=("flyingthings3d",), pass_: str = "cleanpass",
-                 right_gt: bool = True, transform=None):
-        super().__init__(root, split, transform)
+                 right_gt: bool = True, transform=None, cache: bool = False):
+        super().__init__(root, split, transform, cache)
         if split not in ("training", "testing"):
             raise ValueError(f"sceneflow: split must be 'training' or 'testing', got {split!r}")
         if pass_ not in ("cleanpass", "finalpass"):
@@ -98,7 +98,7 @@ class SceneFlow(StereoDataset):
         self._require_entries(self.root)
 
     def load(self, e: dict) -> dict:
-        s = {"left": image_tensor(e["left"]), "right": image_tensor(e["right"])}
+        s = {"left": self.read_image(e["left"]), "right": self.read_image(e["right"])}
         paths = {"left": e["left"], "right": e["right"], "disp": e["disp"], "valid": e["disp"]}
         d = io.read_pfm(e["disp"])
         if d.ndim == 3:

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from . import io
-from .base import StereoDataset, check_policy, check_sizes, image_tensor, map_tensor, mask_tensor
+from .base import StereoDataset, check_policy, check_sizes, map_tensor, mask_tensor
 
 __all__ = ["Spring"]
 
@@ -45,8 +45,8 @@ class Spring(StereoDataset):
               "train/<scene>/disp1_left/disp1_left_NNNN.dsp5, disp1_right/... (HDF5, 2x resolution)")
 
     def __init__(self, root, split: str = "training", half: bool = False, right_gt: bool = True,
-                 missing_gt: str = "skip", transform=None):
-        super().__init__(root, split, transform)
+                 missing_gt: str = "skip", transform=None, cache: bool = False):
+        super().__init__(root, split, transform, cache)
         if split not in _SPLITS:
             raise ValueError(f"spring: split must be one of {sorted(_SPLITS)}, got {split!r}")
         check_policy(missing_gt)
@@ -75,7 +75,7 @@ class Spring(StereoDataset):
         self._require_entries(base)
 
     def _image(self, path) -> torch.Tensor:
-        img = io.read_image(path)
+        img = self.read_image(path).numpy()
         if self.half:
             hwc = cv2.resize(img.transpose(1, 2, 0), (img.shape[2] // 2, img.shape[1] // 2),
                              interpolation=cv2.INTER_AREA)
