@@ -280,3 +280,20 @@ def test_eval_shared_kitti_gt_as_prediction_and_sgbm(tmp_path, bench):
     assert 0 < grp["Density"] < 100  # SGBM leaves its left border strip empty
     assert r["source"]["baseline"] == "opencv-sgbm"
     assert len(list((tmp_path / "vis").glob("*.png"))) == 1
+
+
+@needs_shared
+def test_eval_shared_sceneflow_and_middlebury_sgbm(tmp_path):
+    pytest.importorskip("pseudostereo.data.sceneflow")
+    pytest.importorskip("pseudostereo.data.middlebury")
+    assert cli.main(["eval", "--dataset", "sceneflow", "--root", str(SHARED / "sceneflow"), "--baseline", "sgbm",
+                     "--limit", "1", "--json", str(tmp_path / "sf.json")]) == 0
+    r = json.loads((tmp_path / "sf.json").read_text())["result"]
+    assert r["groups"]["All"]["n_pixels"] <= 960 * 540 and "192" in r["rule"]
+    f = r["groups"]["Flanks"]
+    assert f["n-left"] > 0 and f["n-right"] > 0 and f["EPE-ratio"] > 1  # SGBM fails left of occluders
+    assert cli.main(["eval", "--dataset", "middlebury", "--root", str(SHARED / "middlebury_v2"), "--baseline",
+                     "sgbm", "--sgbm-disp", "64", "--json", str(tmp_path / "mb.json")]) == 0
+    g = json.loads((tmp_path / "mb.json").read_text())["result"]["groups"]
+    assert set(g) >= {"nonocc", "all"} and g["all"]["n_images"] == 4
+    assert g["nonocc"]["bad-1.0"] <= g["all"]["bad-1.0"]  # occluded pixels are harder for SGBM

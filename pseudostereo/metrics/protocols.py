@@ -357,8 +357,8 @@ class DenseProtocol(_Base):
 class MiddleburyProtocol(_Base):
     """Middlebury: bad-0.5 / bad-1.0 / bad-2.0 / bad-4.0 (|e| > t px, absolute) and avgerr (mean |e|, px).
 
-    Pixels: "nonocc" = the dataset's non-occluded mask (sample ``noc``), "all" = every GT pixel (``valid``).
-    Aggregation: per image (as the Middlebury tables), then the plain mean over images. Disparities at the
+    Pixels: "nonocc" = the dataset's non-occluded mask (sample ``noc``), "all" = every GT pixel (``valid``),
+    "disc" = the v2 set's near-discontinuity mask (sample ``disc``, where the loader gives it). Aggregation: per image (as the Middlebury tables), then the plain mean over images. Disparities at the
     resolution of the GT given (v2: quarter size).
     """
 
@@ -366,12 +366,12 @@ class MiddleburyProtocol(_Base):
     thresholds = (0.5, 1.0, 2.0, 4.0)
     rule = (
         "Middlebury: bad-t = |e| > t px (absolute), avgerr = mean |e| px; nonocc = noc mask, all = GT-valid "
-        "pixels; per image, then averaged over images; missing estimates completed by the KITTI rule."
+        "pixels, disc = near-discontinuity mask (v2); per image, then averaged over images; missing estimates completed by the KITTI rule."
     )
 
     def __init__(self):
         super().__init__()
-        self.rows = {"nonocc": [], "all": []}
+        self.rows = {"nonocc": [], "all": [], "disc": []}
 
     def add(self, pred, sample, pred_valid=None) -> dict:
         g = _gt(sample)
@@ -381,6 +381,8 @@ class MiddleburyProtocol(_Base):
         masks = {"all": valid}
         if "noc" in sample:
             masks["nonocc"] = _mask(sample, "noc", g.shape) & valid
+        if "disc" in sample:
+            masks["disc"] = _mask(sample, "disc", g.shape) & valid
         rec = {"name": _sample_name(sample)}
         for grp, m in masks.items():
             if not m.any():
@@ -395,7 +397,7 @@ class MiddleburyProtocol(_Base):
 
     def result(self) -> dict:
         groups = {}
-        for grp in ("nonocc", "all"):
+        for grp in ("nonocc", "all", "disc"):
             rows = self.rows[grp]
             if not rows:
                 continue
