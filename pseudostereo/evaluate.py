@@ -324,11 +324,16 @@ def _dataset_kwargs(args) -> dict:
         return kw
     if args.num is not None or args.size is not None:
         raise _cli_error("--num and --size apply to --dataset synthetic only")
+    kw = {}
     if args.gt is not None:
         if not args.dataset.startswith("kitti"):
             raise _cli_error("--gt applies to --dataset kitti2012 / kitti2015 only")
-        return {"gt": args.gt}
-    return {}
+        kw["gt"] = args.gt
+    if args.half:
+        if args.dataset != "spring":
+            raise _cli_error("--half applies to --dataset spring only")
+        kw["half"] = True
+    return kw
 
 
 def _load_model(path, device):
@@ -386,7 +391,7 @@ def run_eval(args) -> int:
     print(format_table(res))
     if args.json:
         out = {"command": "eval", "dataset": args.dataset, "root": args.root, "split": args.split,
-               "source": source, "result": res, "versions": _versions()}
+               "dataset_options": _dataset_kwargs(args), "source": source, "result": res, "versions": _versions()}
         print(f"wrote {write_json(out, args.json)}")
     if args.save_vis:
         print(f"pictures in {args.save_vis}")
@@ -467,6 +472,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--gt", choices=("occ", "noc"), default=None,
                    help="KITTI: which GT the frames must have: occ (default; All and, where present, Noc) "
                    "or noc (Noc only, for frames with a noc map but no occ map)")
+    p.add_argument("--half", action="store_true",
+                   help="Spring: the paper's half resolution (960 x 540 images, GT subsampled and halved)")
     p.add_argument("--max-disp", type=float, default=None,
                    help="dense datasets: score only d_gt < MAX_DISP (SceneFlow default 192)")
     p.add_argument("--device", default="cpu", help="device for --checkpoint (default: cpu)")

@@ -297,3 +297,33 @@ def test_eval_shared_sceneflow_and_middlebury_sgbm(tmp_path):
     g = json.loads((tmp_path / "mb.json").read_text())["result"]["groups"]
     assert set(g) >= {"nonocc", "all"} and g["all"]["n_images"] == 4
     assert g["nonocc"]["bad-1.0"] <= g["all"]["bad-1.0"]  # occluded pixels are harder for SGBM
+
+
+def test_eval_cli_spring_fixture_half_and_full(tmp_path):
+    pytest.importorskip("h5py")
+    pytest.importorskip("pseudostereo.data.spring")
+    h, w = 8, 16
+    scene = tmp_path / "spring" / "train" / "0001"
+    rng = np.random.default_rng(2)
+    io.write_image(scene / "frame_left" / "frame_left_0001.png", rng.random((3, h, w)))
+    io.write_image(scene / "frame_right" / "frame_right_0001.png", rng.random((3, h, w)))
+    gt2 = np.full((2 * h, 2 * w), 6.0, np.float32)  # stored at twice the image resolution
+    gt2[:2] = np.nan  # rows 0-1 of the stored map -> image row 0 has no GT
+    io.write_dsp5(scene / "disp1_left" / "disp1_left_0001.dsp5", gt2)
+    (tmp_path / "pred").mkdir()
+    pred = np.full((h, w), 6.0, np.float32)
+    pred[:, :4] = 10.0  # 4 px off in the first four columns
+    np.save(tmp_path / "pred" / "0001_0001.npy", pred)
+    assert cli.main(["eval", "--dataset", "spring", "--root", str(tmp_path / "spring"), "--pred-dir",
+                     str(tmp_path / "pred"), "--json", str(tmp_path / "r.json")]) == 0
+    r = json.loads((tmp_path / "r.json").read_text())
+    g = r["result"]["groups"]["All"]
+    assert g["n_pixels"] == (h - 1) * w and g["EPE"] == pytest.approx(4.0 * 4 / w)
+    assert g["3px"] == pytest.approx(100 * 4 / w)
+    assert "official" in r["result"]["rule"].lower()
+    np.save(tmp_path / "pred" / "0001_0001.npy", pred[::2, ::2] / 2)  # the half-resolution prediction
+    assert cli.main(["eval", "--dataset", "spring", "--half", "--root", str(tmp_path / "spring"), "--pred-dir",
+                     str(tmp_path / "pred"), "--json", str(tmp_path / "h.json")]) == 0
+    r = json.loads((tmp_path / "h.json").read_text())
+    assert r["dataset_options"] == {"half": True}
+    assert r["result"]["groups"]["All"]["EPE"] == pytest.approx(2.0 * 2 / (w // 2))
