@@ -174,7 +174,7 @@ class Kitti2015Protocol(_Base):
             groups[grp] = row
         notes = []
         if not all(self.has_obj[g] for g in groups):
-            notes.append("no obj_map for some images: D1-bg/D1-fg omitted for that group")
+            notes.append("an image of the group has no obj_map: D1-bg / D1-fg omitted (not invented)")
         return {
             "protocol": self.name,
             "rule": self.rule,
