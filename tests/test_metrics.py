@@ -224,3 +224,13 @@ def test_kitti_noc_only_samples_score_noc_group_only():
     for proto in (M.Kitti2015Protocol(), M.Kitti2012Protocol()):
         proto.add(gt + 4.0, s)
         assert list(proto.result()["groups"]) == ["Noc"]
+
+
+def test_middlebury_disc_group():
+    gt = np.full((1, 4), 10.0)
+    s = _sample(gt, np.ones((1, 4), bool), np.ones((1, 4), bool))
+    s["disc"] = torch.tensor([[[True, True, False, False]]])
+    p = M.MiddleburyProtocol()
+    p.add(gt + np.array([[3.0, 0.0, 3.0, 3.0]]), s)
+    g = p.result()["groups"]
+    assert g["disc"]["bad-2.0"] == pytest.approx(50.0) and g["all"]["bad-2.0"] == pytest.approx(75.0)
