@@ -34,6 +34,7 @@ __all__ = [
     "build_eval_dataset",
     "find_prediction",
     "read_prediction",
+    "pred_dir_predictor",
     "model_predictor",
     "sgbm_predictor",
     "evaluate",
@@ -92,17 +93,28 @@ def find_prediction(pred_dir, name: str) -> Path:
     """The prediction file of sample ``name`` in ``pred_dir`` (``NAME.png|.pfm|.npy``, also under
     ``disp_0/``). Raises ``FileNotFoundError`` naming what was looked for."""
     base = Path(pred_dir)
-    tried = []
     for folder in (base, base / "disp_0"):
         for ext in PRED_EXTS:
             p = folder / f"{name}{ext}"
-            tried.append(p)
             if p.is_file():
                 return p
     raise FileNotFoundError(
         f"no prediction for sample {name!r} in --pred-dir {base} (looked for {name}.png|.pfm|.npy, "
         f"also under disp_0/)"
     )
+
+
+def pred_dir_predictor(pred_dir) -> Callable[[dict], tuple]:
+    """A function ``sample -> (disp, valid)`` reading the sample's prediction file from ``pred_dir``
+    (:func:`find_prediction`, :func:`read_prediction`); the sample must carry ``meta["name"]``."""
+
+    def predict(sample: dict):
+        name = (sample.get("meta") or {}).get("name")
+        if name is None:
+            raise ValueError("a sample without meta['name'] cannot be matched to a file in --pred-dir")
+        return read_prediction(find_prediction(pred_dir, str(name)))
+
+    return predict
 
 
 def read_prediction(path) -> tuple[np.ndarray, np.ndarray]:
@@ -371,11 +383,7 @@ def run_eval(args) -> int:
         if not pred_dir.is_dir():
             raise FileNotFoundError(f"--pred-dir {pred_dir}: no such folder")
         source = {"pred_dir": str(pred_dir)}
-
-        def predict(sample, _i=[0]):
-            name = _name_of(sample, _i[0])
-            _i[0] += 1
-            return read_prediction(find_prediction(pred_dir, name))
+        predict = pred_dir_predictor(pred_dir)
     elif args.baseline is not None:
         source = {"baseline": "opencv-sgbm", "num_disp": args.sgbm_disp, "block": 5,
                   "opencv": __import__("cv2").__version__}
