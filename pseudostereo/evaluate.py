@@ -207,7 +207,8 @@ def evaluate(samples: Iterable[dict], predict: Callable[[dict], object], protoco
 
     ``predict`` returns a disparity [H, W] (numpy or torch) or a tuple ``(disp, valid)`` where ``valid``
     marks pixels that hold an estimate. ``save_vis``: folder for one panel PNG per sample (left image,
-    prediction, GT, KITTI error map). Returns ``protocol.result()`` plus timing.
+    prediction (pixels without an estimate black), GT, KITTI error map of the completed prediction that
+    was scored). Returns ``protocol.result()`` plus timing.
     """
     t0 = time.perf_counter()
     n = 0
@@ -224,9 +225,9 @@ def evaluate(samples: Iterable[dict], predict: Callable[[dict], object], protoco
         if save_vis is not None:
             from . import vis
 
-            pv = np.asarray(pred if pvalid is None else np.where(pvalid, pred, 0.0))
-            vis.save_panel(Path(save_vis) / f"{_vis_name(name)}.png", sample["left"], pv, sample.get("disp"),
-                           sample.get("valid"), sample.get("noc"))
+            shown = pred if pvalid is None else M.kitti_complete(pred, pvalid)  # the values scored
+            vis.save_panel(Path(save_vis) / f"{_vis_name(name)}.png", sample["left"], shown, sample.get("disp"),
+                           sample.get("valid"), sample.get("noc"), pred_valid=pvalid)
         if progress is not None:
             progress(f"{name}: " + ", ".join(f"{k}={v:.4g}" for k, v in rec.items()
                                              if isinstance(v, float) and k != "name"))

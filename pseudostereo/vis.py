@@ -233,7 +233,7 @@ def _label(tile: np.ndarray, text: str) -> np.ndarray:
 
 
 def panel(left, pred, gt=None, valid=None, noc=None, max_disp: float | None = None, cmap: str = "kitti",
-          labels: bool = True, layout: str = "auto") -> np.ndarray:
+          labels: bool = True, layout: str = "auto", pred_valid=None) -> np.ndarray:
     """A panel of the left image, the prediction, and (with ``gt``) the GT and the error map.
 
     Args:
@@ -241,6 +241,8 @@ def panel(left, pred, gt=None, valid=None, noc=None, max_disp: float | None = No
         gt, valid, noc: optional GT and its masks (as :func:`error_map`).
         max_disp: colour scale; ``None`` = the GT maximum (else the prediction's), the same for all tiles.
         layout: ``"vertical"``, ``"horizontal"`` or ``"auto"`` (vertical for images wider than 2x their height).
+        pred_valid: bool mask of the pixels that held an estimate before completion; the prediction tile
+            shows only those (black elsewhere), the error map shows ``pred`` as given (the scored values).
     Returns:
         RGB uint8 [n*H, W, 3] (vertical) or [H, n*W, 3].
     """
@@ -257,7 +259,8 @@ def panel(left, pred, gt=None, valid=None, noc=None, max_disp: float | None = No
     if max_disp is None:
         ref = (g, gv) if g is not None and gv.any() else (p, np.isfinite(p))
         max_disp = max(float(ref[0][ref[1]].max()) if ref[1].any() else 1.0, 1.0)
-    tiles = [("left", img), ("prediction", colorize(p, max_disp, None, cmap))]
+    pv = None if pred_valid is None else _mask2d(pred_valid, "pred_valid", p.shape)
+    tiles = [("left", img), ("prediction", colorize(p, max_disp, pv, cmap))]
     if g is not None:
         tiles.append(("ground truth", colorize(g, max_disp, gv, cmap)))
         tiles.append(("error (KITTI log colours)", error_map(p, g, gv, noc, dilate=True)))
@@ -283,5 +286,6 @@ def write_png(path, rgb: np.ndarray) -> Path:
 
 
 def save_panel(path, left, pred, gt=None, valid=None, noc=None, **kwargs) -> Path:
+    # kwargs: as panel (max_disp, cmap, labels, layout, pred_valid)
     """:func:`panel` written to ``path`` as PNG. Returns the path."""
     return write_png(path, panel(left, pred, gt, valid, noc, **kwargs))

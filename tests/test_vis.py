@@ -82,3 +82,14 @@ def test_panel_layout_and_png_round_trip(tmp_path):
     assert (back[:h] == vis.image_to_uint8(left)).all()
     with pytest.raises(ValueError, match="pred has shape"):
         vis.panel(left, pred[..., :5])
+
+
+def test_panel_pred_valid_blacks_out_missing_estimates():
+    h, w = 4, 20
+    left = torch.rand(3, h, w)
+    pred = torch.full((1, h, w), 10.0)
+    pv = torch.ones(1, h, w, dtype=torch.bool)
+    pv[..., :5] = False
+    p = vis.panel(left, pred, labels=False, layout="vertical", pred_valid=pv, max_disp=20.0)
+    tile = p[h : 2 * h]
+    assert (tile[:, :5] == 0).all() and (tile[:, 5:] > 0).any()
