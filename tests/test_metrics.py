@@ -234,3 +234,12 @@ def test_middlebury_disc_group():
     p.add(gt + np.array([[3.0, 0.0, 3.0, 3.0]]), s)
     g = p.result()["groups"]
     assert g["disc"]["bad-2.0"] == pytest.approx(50.0) and g["all"]["bad-2.0"] == pytest.approx(75.0)
+
+
+def test_d1_boundary_decided_in_float32_like_the_devkit():
+    # |e| / d_gt exactly 5 % (4 / 80 and 6 / 120 are 0.05f in float32): not an outlier, though |e| > 3 px;
+    # one quantisation step (1/256 px) more is an outlier
+    gt = np.array([[80.0, 120.0]])
+    pred = np.array([[84.0, 126.0]])  # 6 / 120 = 0.05f as well
+    assert M.d1(pred, gt, None) == 0.0
+    assert M.d1(pred + 1 / 256, gt, None) == 1.0

@@ -87,9 +87,15 @@ def abs_error(pred, gt) -> np.ndarray:
 
 
 def d1_outliers(err: np.ndarray, gt: np.ndarray) -> np.ndarray:
-    """KITTI 2015 D1 outliers: ``err > 3 px and err / |gt| > 5 %`` (elementwise, bool). ``err = |pred - gt|``."""
+    """KITTI 2015 D1 outliers: ``err > 3 px and err / |gt| > 5 %`` (elementwise, bool). ``err = |pred - gt|``.
+
+    Evaluated in float32 with the division, as the devkit (``fabs(d_gt - d_est) / fabs(d_gt) > 0.05f`` on
+    floats), so that a pixel exactly on the 5 % boundary is decided as the benchmark decides it.
+    """
+    e = np.asarray(err, dtype=np.float32)
+    g = np.abs(np.asarray(gt, dtype=np.float32))
     with np.errstate(divide="ignore", invalid="ignore"):
-        return (err > D1_ABS_THRESH) & (err > D1_REL_THRESH * np.abs(gt))
+        return (e > np.float32(D1_ABS_THRESH)) & (e / g > np.float32(D1_REL_THRESH))
 
 
 class ErrorCounts(NamedTuple):

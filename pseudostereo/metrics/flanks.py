@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core import D1_ABS_THRESH, D1_REL_THRESH, _prepare, to_numpy_map
+from .core import _prepare, d1_outliers, to_numpy_map
 
 __all__ = ["flank_bands", "flank_errors", "flank_sums", "flank_summary", "JUMP_THRESH", "MAX_BAND"]
 
@@ -106,7 +106,7 @@ def flank_sums(pred, gt, valid=None) -> dict:
         e = np.abs(p_[m] - g_[m])
         out[f"n_{side}"] = int(e.size)
         out[f"abs_{side}"] = float(e.sum())
-        out[f"d1_{side}"] = int(((e > D1_ABS_THRESH) & (e > D1_REL_THRESH * np.abs(g_[m]))).sum())
+        out[f"d1_{side}"] = int(d1_outliers(e, g_[m]).sum())
     return out
 
 

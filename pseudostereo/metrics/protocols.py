@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .completion import kitti_complete
-from .core import D1_ABS_THRESH, D1_REL_THRESH, to_numpy_map
+from .core import d1_outliers, to_numpy_map
 from .flanks import flank_sums, flank_summary
 
 __all__ = [
@@ -130,7 +130,7 @@ class Kitti2015Protocol(_Base):
             raise ValueError(f"sample {_sample_name(sample)!r} has neither 'valid' nor 'noc' to evaluate on")
         obj = _map(sample["obj_map"], "obj_map", dtype=np.int64) if "obj_map" in sample else None
         e = np.abs(d - g)
-        d1_map = (e > D1_ABS_THRESH) & (e > D1_REL_THRESH * np.abs(g))
+        d1_map = d1_outliers(e, g)
         rec = {"name": _sample_name(sample)}
         for grp, m in masks.items():
             self.n_images[grp] += 1
@@ -290,7 +290,7 @@ class DenseProtocol(_Base):
         a = self.acc.setdefault(grp, {"n": 0, "abs": 0.0, "d1": 0, **{t: 0 for t in self.thresholds}})
         a["n"] += int(e.size)
         a["abs"] += float(e.sum())
-        a["d1"] += int(((e > D1_ABS_THRESH) & (e > D1_REL_THRESH * np.abs(g))).sum())
+        a["d1"] += int(d1_outliers(e, g).sum())
         for t in self.thresholds:
             a[t] += int((e > t).sum())
 
