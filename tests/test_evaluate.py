@@ -327,3 +327,12 @@ def test_eval_cli_spring_fixture_half_and_full(tmp_path):
     r = json.loads((tmp_path / "h.json").read_text())
     assert r["dataset_options"] == {"half": True}
     assert r["result"]["groups"]["All"]["EPE"] == pytest.approx(2.0 * 2 / (w // 2))
+
+
+def test_eval_cli_limit_and_verbose(capsys):
+    assert cli.main(["eval", "--dataset", "synthetic", "--num", "3", "--size", "32x64", "--baseline", "sgbm",
+                     "--sgbm-disp", "16", "--limit", "2", "-v"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("synthetic_s0_") == 2 and "synthetic: 2 images" in out
+    assert cli.main(["eval", "--dataset", "synthetic", "--baseline", "sgbm", "--limit", "0"]) == 2
+    assert "--limit" in capsys.readouterr().err
