@@ -6,7 +6,10 @@ For each model and precision (fp32, bf16 autocast) it measures, at the paper's t
 * ``fwd_ms``: eval-mode forward under ``torch.no_grad`` (median over ``--iters`` after ``--warmup``);
 * ``fwd_bwd_ms``: train-mode forward + backward of the sum of the mean of every prediction (median);
 * ``peak_mem_gib``: peak allocated CUDA memory during forward + backward (``torch.cuda.max_memory_allocated``
-  after a reset; CUDA only, the CPU has no equivalent counter and reports null).
+  after a reset; CUDA only, the CPU has no equivalent counter and reports null);
+* ``saved_gib``: bytes of the distinct tensors autograd saves for backward in one train-mode forward
+  (``torch.autograd.graph.saved_tensors_hooks``), on any device: the activation memory of training, a
+  lower bound of the peak (parameters, gradients, optimiser state and temporaries come on top).
 
 GPU timings use CUDA events after synchronising; CPU timings ``time.perf_counter``.
 ``--nan-steps N`` then runs N Adam steps of PSMNet in bf16 autocast with a self-supervised photometric loss on
@@ -52,6 +55,7 @@ def parse_args(argv=None):
     p.add_argument("--nan-steps", type=int, default=0, help="bf16 PSMNet training steps checked for NaN")
     p.add_argument("--nan-batch", type=int, default=0, help="batch of the NaN check (default: --batch)")
     p.add_argument("--json", default=None, help="write the results here")
+    p.add_argument("--no-time", action="store_true", help="skip the timings (parameters and saved_gib only)")
     args = p.parse_args(argv)
     if args.device == "cuda" and not torch.cuda.is_available():
         p.error("--device cuda but torch.cuda.is_available() is False")
@@ -101,6 +105,23 @@ def autocast_ctx(device: torch.device, precision: str):
     return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
 
 
+def saved_activation_bytes(model, left, right, device, precision) -> int:
+    """Bytes of the distinct storages autograd saves in one train-mode forward (parameters excluded)."""
+    params = {p.untyped_storage().data_ptr() for p in model.parameters()}
+    seen: dict[int, int] = {}
+
+    def pack(t):
+        st = t.untyped_storage()
+        if st.data_ptr() not in params:
+            seen[st.data_ptr()] = st.nbytes()
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t), autocast_ctx(device, precision):
+        preds = model(left, right)
+    del preds
+    return sum(seen.values())
+
+
 def bench_one(name, kwargs, args, device, precision):
     torch.manual_seed(0)
     model = create_model(name, **kwargs).to(device)
@@ -124,6 +145,11 @@ def bench_one(name, kwargs, args, device, precision):
         model.zero_grad(set_to_none=True)
 
     try:
+        if args.no_time:
+            model.train()
+            row["saved_gib"] = saved_activation_bytes(model, left, right, device, precision) / 2**30
+            row["status"] = "ok (not timed)"
+            return row
         model.eval()
         row["fwd_ms"] = statistics.median(timer(fwd, args.warmup, args.iters))
         model.train()
@@ -132,6 +158,8 @@ def bench_one(name, kwargs, args, device, precision):
             torch.cuda.reset_peak_memory_stats()
         row["fwd_bwd_ms"] = statistics.median(timer(fwd_bwd, args.warmup, args.iters))
         row["peak_mem_gib"] = torch.cuda.max_memory_allocated() / 2**30 if device.type == "cuda" else None
+        row["saved_gib"] = saved_activation_bytes(model, left, right, device, precision) / 2**30
+        model.zero_grad(set_to_none=True)
         row["status"] = "ok"
     except torch.cuda.OutOfMemoryError as exc:
         row["status"] = f"OOM: {str(exc).splitlines()[0][:120]}"
@@ -238,7 +266,8 @@ def main(argv=None):
     print("# " + ", ".join(f"{k}={v}" for k, v in env.items()))
     print(f"# input {args.batch}x3x{args.height}x{args.width}, channels_last={args.channels_last}, "
           f"warmup={args.warmup}, iters={args.iters} (median)")
-    header = f"{'model':<28}{'prec':<6}{'params (M)':>11}{'fwd ms':>10}{'fwd+bwd ms':>12}{'peak GiB':>10}  status"
+    header = (f"{'model':<28}{'prec':<6}{'params (M)':>11}{'fwd ms':>10}{'fwd+bwd ms':>12}{'peak GiB':>10}"
+              f"{'saved GiB':>11}  status")
     print(header)
     print("-" * len(header))
     rows = []
@@ -248,7 +277,8 @@ def main(argv=None):
             rows.append(row)
             fmt = lambda v, f: (f % v) if isinstance(v, (int, float)) else "-"  # noqa: E731
             print(f"{name:<28}{prec:<6}{row['params'] / 1e6:>11.3f}{fmt(row.get('fwd_ms'), '%.1f'):>10}"
-                  f"{fmt(row.get('fwd_bwd_ms'), '%.1f'):>12}{fmt(row.get('peak_mem_gib'), '%.2f'):>10}  {row['status']}",
+                  f"{fmt(row.get('fwd_bwd_ms'), '%.1f'):>12}{fmt(row.get('peak_mem_gib'), '%.2f'):>10}"
+                  f"{fmt(row.get('saved_gib'), '%.2f'):>11}  {row['status']}",
                   flush=True)
     speedups = {}
     for name in names:

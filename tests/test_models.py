@@ -330,3 +330,19 @@ def test_monster_lookup_interpolates_along_disparity():
     assert out[0, 0, 0, 0] == 0  # candidate -1 is outside the volume
     mono = torch.rand(2, 1, 4, 5)
     torch.testing.assert_close(align_scale_shift(mono, 3 * mono + 2), 3 * mono + 2, atol=1e-4, rtol=0)
+
+
+@pytest.mark.parametrize("name", ["psmnet", "gmstereo_scale1"])
+def test_grad_checkpoint_gives_the_same_gradients(name):
+    left, right = _pair()
+    grads = []
+    for flag in (False, True):
+        torch.manual_seed(0)
+        model = create_model(name, grad_checkpoint=flag).train()
+        for m in model.modules():  # BatchNorm statistics would move twice under recomputation
+            if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+                m.eval()
+        sum(p.mean() for p in model(left, right)).backward()
+        grads.append({n: p.grad.clone() for n, p in model.named_parameters()})
+    for n in grads[0]:
+        torch.testing.assert_close(grads[1][n], grads[0][n], rtol=1e-4, atol=1e-6, msg=n)

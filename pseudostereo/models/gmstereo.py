@@ -32,6 +32,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from torch.utils.checkpoint import checkpoint
+
 from .layers import StereoModel, convex_upsample, warp_right_to_left
 from .registry import register_model
 
@@ -49,6 +51,7 @@ class GMStereoConfig:
     corr_radius: tuple[int, ...] = (-1,)  #: -1 = global matching, else local radius, per scale
     prop_radius: tuple[int, ...] = (-1,)  #: -1 = global propagation, else local radius, per scale
     num_refine: int = 0  #: local regression refinement iterations (0 = convex upsampling only)
+    grad_checkpoint: bool = False  #: recompute each transformer block in backward (less memory, slower)
     max_disp: int = 400  #: global matching only considers disparities up to this (pixels, input resolution)
 
     def __post_init__(self) -> None:
@@ -180,10 +183,13 @@ def shift_window_mask(h, w, s, device) -> torch.Tensor:
 
 
 def attention(q, k, v, mask=None):
-    scores = q @ k.transpose(-2, -1) / math.sqrt(q.shape[-1])
+    """Single-head softmax(q k^T / sqrt(C) + mask) v; q [N, L, C], k, v [N, S, C], mask [N, L, S] additive.
+
+    Uses ``scaled_dot_product_attention`` so fused kernels (no stored probabilities) run where available.
+    """
     if mask is not None:
-        scores = scores + mask
-    return torch.softmax(scores, dim=-1) @ v
+        mask = mask.to(q.dtype)
+    return F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
 
 
 class _TransformerLayer(nn.Module):
@@ -235,8 +241,9 @@ class _TransformerBlock(nn.Module):
 
 
 class _FeatureTransformer(nn.Module):
-    def __init__(self, layers, d, expansion):
+    def __init__(self, layers, d, expansion, grad_checkpoint=False):
         super().__init__()
+        self.grad_checkpoint = grad_checkpoint
         self.layers = nn.ModuleList([_TransformerBlock(d, expansion) for _ in range(layers)])
         for p in self.parameters():
             if p.dim() > 1:
@@ -248,7 +255,11 @@ class _FeatureTransformer(nn.Module):
         x0 = torch.cat((f0, f1), 0).flatten(2).transpose(1, 2)  # both views updated in one batch
         for i, layer in enumerate(self.layers):
             x1 = torch.cat(x0.chunk(2, 0)[::-1], 0)
-            x0 = layer(x0, x1, h, w, splits, splits > 1 and i % 2 == 1, mask)
+            args = (x0, x1, h, w, splits, splits > 1 and i % 2 == 1, mask)
+            if self.grad_checkpoint and self.training and torch.is_grad_enabled():
+                x0 = checkpoint(layer, *args, use_reentrant=False)
+            else:
+                x0 = layer(*args)
         out = x0.transpose(1, 2).reshape(2 * b, c, h, w)
         return out[:b], out[b:]
 
@@ -396,7 +407,7 @@ class GMStereo(StereoModel):
         self.size_multiple = max(16, *(r * k for r, k in zip(ratios, cfg.attn_splits)))
         c = cfg.feature_channels
         self.backbone = _CNNEncoder(c, cfg.num_scales)
-        self.transformer = _FeatureTransformer(cfg.num_transformer_layers, c, cfg.ffn_dim_expansion)
+        self.transformer = _FeatureTransformer(cfg.num_transformer_layers, c, cfg.ffn_dim_expansion, cfg.grad_checkpoint)
         self.feature_flow_attn = _SelfAttnPropagation(c)
         if cfg.num_refine == 0:
             self.upsampler = nn.Sequential(nn.Conv2d(2 + c, 256, 3, 1, 1), nn.ReLU(inplace=True),
