@@ -230,7 +230,7 @@ def nan_check(args, device):
         loss = sum(photometric_loss(left, right, p.float()) for p in preds)
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        grads_ok = all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
+        grads_ok = bool(torch.stack([torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None]).all())
         if not torch.isfinite(loss) or not grads_ok:
             bad.append({"step": step, "loss": loss.item(), "grads_finite": bool(grads_ok)})
             continue  # skip the update so one bad step does not poison the rest
