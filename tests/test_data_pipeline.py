@@ -136,3 +136,20 @@ def test_pad_and_unpad(where):
     assert tuple(pad0) == (0, 0, 0, 0)
     with pytest.raises(ValueError, match="multiple"):
         pad_to_multiple(x, 0)
+
+
+@pytest.mark.parametrize("width", [200, 90])
+def test_pipeline_flip_equals_flip_then_crop(width):
+    """Cropping first and flipping the crops gives exactly stereo_flip(sample) cropped at the same origin."""
+    s = generate_sample(0, 2, SyntheticConfig(size=(40, width)))
+    p = TrainPipeline(crop=(24, 64), margin=32, flip_p=1.0, generator=torch.Generator().manual_seed(3))
+    for _ in range(5):
+        b = p(s)
+        f = stereo_flip(s)
+        y0, x0 = b["meta"]["crop"]
+        real = b["meta"]["wide_real"]
+        assert real == min(96, width - x0)
+        assert torch.equal(b["left_wide"][:, :, :real], f["left"][:, y0:y0 + 24, x0:x0 + real])
+        assert torch.equal(b["right_wide"][:, :, :real], f["right"][:, y0:y0 + 24, x0:x0 + real])
+        for k in ("disp", "disp_right", "noc", "noc_right", "obj_map", "obj_map_right", "valid"):
+            assert torch.equal(b[k], f[k][:, y0:y0 + 24, x0:x0 + 64]), k

@@ -33,7 +33,7 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 
-from .augment import GT_PAIRS, sample_color_factors, stereo_flip
+from .augment import GT_PAIRS, sample_color_factors
 
 __all__ = ["TrainPipeline", "Padding", "pad_to_multiple", "unpad", "worker_init_fn"]
 
@@ -89,21 +89,31 @@ class TrainPipeline:
                 if lk in sample and rk in sample:
                     keep[rk] = (ref.dtype, _NO_GT[lk])
         flipped = self.flip_p > 0 and self._rand() < self.flip_p
-        s = stereo_flip(sample) if flipped else sample
-
         y0 = self._randint(H - h)
         wide = w + self.margin
         x0 = self._randint(W - wide if W >= wide else W - w)
+        real = min(wide, W - x0)  # columns of the wide crop that are real image
+
+        # Crop first, flip the crops: the same result as flipping the whole sample (augment.stereo_flip)
+        # and cropping at (y0, x0), without copying full-size images.
+        def take(t: torch.Tensor, width: int) -> torch.Tensor:
+            if flipped:  # output columns x0 .. x0+width-1 are original columns W-1-x0 .. W-x0-width, mirrored
+                return t[:, y0:y0 + h, W - x0 - width:W - x0].flip(-1)
+            return t[:, y0:y0 + h, x0:x0 + width]
+
+        src_l, src_r = (sample["right"], sample["left"]) if flipped else (sample["left"], sample["right"])
+        left_wide, right_wide = _pad_right(take(src_l, real), wide), _pad_right(take(src_r, real), wide)
         out = {
-            "left": s["left"][:, y0:y0 + h, x0:x0 + w].contiguous(),
-            "right": s["right"][:, y0:y0 + h, x0:x0 + w].contiguous(),
-            "left_wide": _wide(s["left"], y0, x0, h, wide),
-            "right_wide": _wide(s["right"], y0, x0, h, wide),
+            "left": left_wide[:, :, :w].contiguous(),
+            "right": right_wide[:, :, :w].contiguous(),
+            "left_wide": left_wide,
+            "right_wide": right_wide,
             "color": sample_color_factors(self.generator) if self.color else torch.ones(2, 2),
         }
         for k, (dtype, fill) in keep.items():
-            if k in s:
-                out[k] = s[k][:, y0:y0 + h, x0:x0 + w].contiguous()
+            src = _counterpart(k) if flipped else k
+            if src in sample:
+                out[k] = take(sample[src], w).contiguous()
             else:  # flipped sample without the other view's map: "no ground truth here"
                 out[k] = torch.full((1, h, w), fill, dtype=dtype)
         meta = sample.get("meta", {})
@@ -113,18 +123,22 @@ class TrainPipeline:
             "size": tuple(meta.get("size", (H, W))),
             "flipped": bool(flipped),
             "crop": (y0, x0),
-            "wide_real": min(wide, W - x0),
+            "wide_real": real,
         }
         return out
 
 
-def _wide(img: torch.Tensor, y0: int, x0: int, h: int, wide: int) -> torch.Tensor:
-    """[C, h, wide] crop from (y0, x0); columns beyond the image repeat its last column."""
-    c = img[:, y0:y0 + h, x0:x0 + wide]
+def _pad_right(c: torch.Tensor, wide: int) -> torch.Tensor:
+    """[C, h, wide]: ``c`` [C, h, <= wide] with its last column repeated to reach ``wide`` columns."""
     missing = wide - c.shape[-1]
     if missing > 0:
         c = torch.cat([c, c[:, :, -1:].expand(-1, -1, missing)], dim=-1)
     return c.contiguous()
+
+
+def _counterpart(key: str) -> str:
+    """The other view's key of a GT map (``disp`` <-> ``disp_right``)."""
+    return key[: -len("_right")] if key.endswith("_right") else key + "_right"
 
 
 class Padding(NamedTuple):
