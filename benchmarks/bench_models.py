@@ -122,11 +122,22 @@ def saved_activation_bytes(model, left, right, device, precision) -> int:
     return sum(seen.values())
 
 
+def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
+    """channels_last for 4-D parameters / buffers, channels_last_3d for 5-D ones (Module.to cannot mix them)."""
+    for t in list(model.parameters()) + list(model.buffers()):
+        if t.dim() == 4:
+            t.data = t.data.contiguous(memory_format=torch.channels_last)
+        elif t.dim() == 5:
+            t.data = t.data.contiguous(memory_format=torch.channels_last_3d)
+    return model
+
+
 def bench_one(name, kwargs, args, device, precision):
     torch.manual_seed(0)
     model = create_model(name, **kwargs).to(device)
     mem_format = torch.channels_last if args.channels_last else torch.contiguous_format
-    model = model.to(memory_format=mem_format)
+    if args.channels_last:
+        model = to_channels_last(model)
     left = torch.rand(args.batch, 3, args.height, args.width, device=device).contiguous(memory_format=mem_format)
     right = torch.roll(left, -8, dims=3).contiguous(memory_format=mem_format)
     timer = Timer(device)
@@ -218,7 +229,7 @@ def nan_check(args, device):
     torch.manual_seed(0)
     model = create_model("psmnet").to(device).train()
     if args.channels_last:
-        model = model.to(memory_format=torch.channels_last)
+        model = to_channels_last(model)
     opt = torch.optim.Adam(model.parameters(), lr=1e-4, betas=(0.9, 0.999))
     gen = torch.Generator(device=device).manual_seed(0)
     bad, losses = [], []

@@ -15,6 +15,7 @@ COMMAND_MODULES = [
     "pseudostereo.train_cli",
     "pseudostereo.evaluate",
     "pseudostereo.data.commands",
+    "pseudostereo.models.cli",
 ]
 
 

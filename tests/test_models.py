@@ -346,3 +346,16 @@ def test_grad_checkpoint_gives_the_same_gradients(name):
         grads.append({n: p.grad.clone() for n, p in model.named_parameters()})
     for n in grads[0]:
         torch.testing.assert_close(grads[1][n], grads[0][n], rtol=1e-4, atol=1e-6, msg=n)
+
+
+def test_models_command_lists_registry(capsys):
+    from pseudostereo.cli import main
+
+    assert main(["models", "gmstereo*", "--json"]) == 0
+    import json
+
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["name"] for r in rows] == list_models("gmstereo*")
+    assert rows[0]["params"] == count_parameters(create_model(rows[0]["name"]))
+    assert main(["models", "nothing_like_this"]) == 2
+    assert "no registered model matches" in capsys.readouterr().err
