@@ -36,15 +36,64 @@ void for_rows(int64_t rows, int64_t W, const Fn& fn) {
   });
 }
 
-// Splat, z-test and resolve of every row; writes the initial level map (0 landed, kUnfilled hole) and lists
-// each row's holes.
+// Horizontal distance from every pixel of a row to the nearest landed pixel of that row (0 when landed),
+// kUnfilled beyond F. `holes` lists the row's hole columns in increasing order.
+void horizontal_distance(const std::vector<int32_t>& holes, uint8_t* hd, int64_t W, int F) {
+  for (int64_t x = 0; x < W; ++x) hd[x] = 0;
+  size_t i = 0;
+  while (i < holes.size()) {
+    size_t j = i;
+    while (j + 1 < holes.size() && holes[j + 1] == holes[j] + 1) ++j;  // run holes[i] .. holes[j]
+    const int64_t a = holes[i], b = holes[j];
+    for (int64_t x = a; x <= b; ++x) {
+      int64_t dist = int64_t(1) << 40;
+      if (a > 0) dist = x - (a - 1);
+      if (b < W - 1) dist = std::min<int64_t>(dist, (b + 1) - x);
+      hd[x] = dist <= F ? static_cast<uint8_t>(dist) : kUnfilled;
+    }
+    i = j + 1;
+  }
+}
+
+// Fill levels of every pixel (0 landed, k filled in pass k, kUnfilled after F passes): the chessboard distance to
+// the nearest landed pixel, min over rows y' of max(|y - y'|, horizontal distance in row y'). Each row's hole
+// list is then sorted by level, so pass k visits exactly its pixels.
+void compute_levels(const uint8_t* hd, uint8_t* level, RowLists& holes, int64_t H, int64_t W, int F) {
+  const int64_t HW = H * W;
+  for_rows(static_cast<int64_t>(holes.size()), W, [&](int64_t r) {
+    const int64_t b = r / H, y = r % H;
+    const uint8_t* hplane = hd + b * HW;
+    uint8_t* lrow = level + r * W;
+    const uint8_t* hrow = hplane + y * W;
+    for (int64_t x = 0; x < W; ++x) lrow[x] = hrow[x] == 0 ? 0 : kUnfilled;
+    std::vector<int32_t>& list = holes[r];
+    for (const int32_t x : list) {
+      int best = hrow[x];  // dy = 0
+      for (int dy = 1; dy <= F && dy < best; ++dy) {
+        if (y - dy >= 0) best = std::min<int>(best, std::max<int>(dy, hplane[(y - dy) * W + x]));
+        if (y + dy < H) best = std::min<int>(best, std::max<int>(dy, hplane[(y + dy) * W + x]));
+      }
+      lrow[x] = best <= F ? static_cast<uint8_t>(best) : kUnfilled;
+    }
+    std::stable_sort(list.begin(), list.end(), [&](int32_t u, int32_t v) { return lrow[u] < lrow[v]; });
+  });
+}
+
+// The pixels of row r filled in pass k: a sub-range of the row's hole list sorted by level.
+std::pair<size_t, size_t> level_range(const std::vector<int32_t>& list, const uint8_t* lrow, int k) {
+  const auto lo = std::lower_bound(list.begin(), list.end(), k, [&](int32_t x, int v) { return lrow[x] < v; });
+  const auto hi = std::upper_bound(lo, list.end(), k, [&](int v, int32_t x) { return v < lrow[x]; });
+  return {static_cast<size_t>(lo - list.begin()), static_cast<size_t>(hi - list.begin())};
+}
+
+// Splat, z-test and resolve of every row; lists each row's holes and writes their horizontal distances.
 template <typename img_t, typename disp_t>
 void splat_rows(const img_t* image, const disp_t* disp, img_t* out, disp_t* rdisp, bool* hole, bool* valid,
-                uint8_t* level, RowLists& holes, int64_t B, int64_t C, int64_t H, int64_t W, float baseline) {
+                uint8_t* hd, RowLists& holes, int64_t B, int64_t C, int64_t H, int64_t W, float baseline, int F) {
   const int64_t HW = H * W;
   at::parallel_for(0, B * H, row_grain(W), [&](int64_t r0, int64_t r1) {
-    std::vector<uint64_t> keys(W), mine(W);
-    std::vector<int64_t> tgt(W);
+    std::vector<uint64_t> keys(W);
+    std::vector<int32_t> tgt(W), src(W);
     for (int64_t r = r0; r < r1; ++r) {
       const int64_t b = r / H, y = r % H;
       const disp_t* drow = disp + r * W;
@@ -52,63 +101,33 @@ void splat_rows(const img_t* image, const disp_t* disp, img_t* out, disp_t* rdis
       for (int64_t x = 0; x < W; ++x) {
         const float d = static_cast<float>(drow[x]);
         const int64_t t = target_column(x, baseline, d, W);
-        tgt[x] = t;
+        tgt[x] = static_cast<int32_t>(t);
         if (t < 0) continue;
         const uint64_t k = zkey(d, x);
-        mine[x] = k;
         if (k > keys[t]) keys[t] = k;
       }
       bool* hrow = hole + r * W;
-      uint8_t* lrow = level + r * W;
       disp_t* rdrow = rdisp + r * W;
       std::vector<int32_t>& row_holes = holes[r];
       row_holes.clear();
       for (int64_t t = 0; t < W; ++t) {
         const bool empty = keys[t] == 0;
+        src[t] = empty ? -1 : static_cast<int32_t>(key_source(keys[t]));
         hrow[t] = empty;
-        lrow[t] = empty ? kUnfilled : 0;
-        if (empty) {
-          row_holes.push_back(static_cast<int32_t>(t));
-          rdrow[t] = disp_t(0);
-        } else {
-          rdrow[t] = drow[key_source(keys[t])];
-        }
+        if (empty) row_holes.push_back(static_cast<int32_t>(t));
+        rdrow[t] = empty ? disp_t(0) : drow[src[t]];
       }
       const img_t* irow = image + b * C * HW + y * W;
       img_t* orow = out + b * C * HW + y * W;
       for (int64_t c = 0; c < C; ++c) {
         const img_t* ic = irow + c * HW;
         img_t* oc = orow + c * HW;
-        for (int64_t t = 0; t < W; ++t) oc[t] = keys[t] == 0 ? img_t(0) : ic[key_source(keys[t])];
+        for (int64_t t = 0; t < W; ++t) oc[t] = src[t] < 0 ? img_t(0) : ic[src[t]];
       }
       bool* vrow = valid + r * W;
-      for (int64_t x = 0; x < W; ++x) vrow[x] = tgt[x] >= 0 && keys[tgt[x]] == mine[x];
+      for (int64_t x = 0; x < W; ++x) vrow[x] = tgt[x] >= 0 && src[tgt[x]] == x;  // the winner is unique
+      if (F > 0) horizontal_distance(row_holes, hd + r * W, W, F);
     }
-  });
-}
-
-// Pass k of the level computation over the listed still-unfilled pixels of every row: a pixel with a
-// neighbour filled before pass k becomes level k; `on_fill(row, x)` runs for it. The lists keep what stays
-// unfilled.
-template <typename Fn>
-void level_pass(uint8_t* level, RowLists& unfilled, int64_t H, int64_t W, int k, const Fn& on_fill) {
-  const int64_t HW = H * W;
-  for_rows(static_cast<int64_t>(unfilled.size()), W, [&](int64_t r) {
-    std::vector<int32_t>& list = unfilled[r];
-    if (list.empty()) return;
-    const int64_t b = r / H, y = r % H;
-    uint8_t* lev = level + b * HW;
-    size_t keep = 0;
-    for (const int32_t x : list) {
-      const uint32_t m = neighbours_below(lev, H, W, y, x, k);
-      if (m != 0) {
-        on_fill(r, b, y, static_cast<int64_t>(x), m);
-        level_store(lev + y * W + x, static_cast<uint8_t>(k));
-      } else {
-        list[keep++] = x;
-      }
-    }
-    list.resize(keep);
   });
 }
 
@@ -127,7 +146,10 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cpu(const at::
   if (B * H * W == 0) return {out, rdisp, hole, valid};
   const int F = effective_fill_iters(fill_iters, H, W);
   const int64_t HW = H * W;
-  at::Tensor level = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
+  // horizontal distances and levels (one byte per pixel each); only needed when filling
+  at::Tensor hdist = at::empty({F > 0 ? B : 0, 1, H, W}, image.options().dtype(at::kByte));
+  at::Tensor level = at::empty_like(hdist);
+  uint8_t* hd_p = hdist.data_ptr<uint8_t>();
   uint8_t* lev_p = level.data_ptr<uint8_t>();
   RowLists holes(static_cast<size_t>(B * H));
 
@@ -140,23 +162,30 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cpu(const at::
       img_t* out_p = out.data_ptr<img_t>();
       disp_t* rdisp_p = rdisp.data_ptr<disp_t>();
       splat_rows<img_t, disp_t>(img_p, disp_p, out_p, rdisp_p, hole.data_ptr<bool>(), valid.data_ptr<bool>(),
-                                lev_p, holes, B, C, H, W, static_cast<float>(baseline));
+                                hd_p, holes, B, C, H, W, static_cast<float>(baseline), F);
       if (F == 0) return;
-      // Pass k: a still-unfilled pixel with a neighbour filled before pass k takes the mean of those
-      // neighbours (whose values were final before the pass began) and becomes level k.
+      compute_levels(hd_p, lev_p, holes, H, W, F);
+      // Pass k: every level-k pixel takes the mean of its level-(k-1) neighbours, final since pass k-1.
       for (int k = 1; k <= F; ++k) {
-        level_pass(lev_p, holes, H, W, k, [&](int64_t, int64_t b, int64_t y, int64_t x, uint32_t m) {
-          const int64_t p = y * W + x;
-          fill_mean<img_t, at::opmath_type<img_t>>(out_p + b * C * HW, C, HW, W, p, m);
-          fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp_p + b * HW, 1, HW, W, p, m);
+        for_rows(B * H, W, [&](int64_t r) {
+          const int64_t b = r / H, y = r % H;
+          const std::vector<int32_t>& list = holes[r];
+          const auto range = level_range(list, lev_p + r * W, k);
+          for (size_t i = range.first; i < range.second; ++i) {
+            const int64_t x = list[i], p = y * W + x;
+            const uint32_t m = neighbours_below(lev_p + b * HW, H, W, y, x, k);
+            fill_mean<img_t, at::opmath_type<img_t>>(out_p + b * C * HW, C, HW, W, p, m);
+            fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp_p + b * HW, 1, HW, W, p, m);
+          }
         });
       }
       // Still unfilled after the passes: the source pixel at the same location.
       for_rows(B * H, W, [&](int64_t r) {
         const int64_t b = r / H, y = r % H;
-        for (const int32_t x : holes[r]) {
-          copy_pixel(out_p + b * C * HW, img_p + b * C * HW, C, HW, y * W + x);
-          copy_pixel(rdisp_p + b * HW, disp_p + b * HW, 1, HW, y * W + x);
+        const std::vector<int32_t>& list = holes[r];
+        for (size_t i = level_range(list, lev_p + r * W, kUnfilled).first; i < list.size(); ++i) {
+          copy_pixel(out_p + b * C * HW, img_p + b * C * HW, C, HW, y * W + list[i]);
+          copy_pixel(rdisp_p + b * HW, disp_p + b * HW, 1, HW, y * W + list[i]);
         }
       });
     });
@@ -186,26 +215,21 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cpu(const at::Tensor& grad_re
   const int F = effective_fill_iters(fill_iters, H, W);
   const int64_t HW = H * W, rows = B * H;
 
-  // Levels, exactly as the forward computed them, remembering which pixels each pass filled.
+  // Levels, exactly as the forward computed them.
+  at::Tensor hdist = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
   at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
   at::Tensor eflag = at::zeros({B, 1, H, W}, hole.options().dtype(at::kByte));
+  uint8_t* hd_p = hdist.data_ptr<uint8_t>();
   uint8_t* lev_p = level.data_ptr<uint8_t>();
   uint8_t* ef_p = eflag.data_ptr<uint8_t>();
   const bool* hole_p = hole.data_ptr<bool>();
-  RowLists unfilled(static_cast<size_t>(rows));
-  std::vector<RowLists> filled_at(static_cast<size_t>(F) + 1);  // filled_at[k][row]: columns filled in pass k
+  RowLists holes(static_cast<size_t>(rows));
   for_rows(rows, W, [&](int64_t r) {
-    for (int64_t x = 0; x < W; ++x) {
-      lev_p[r * W + x] = hole_p[r * W + x] ? kUnfilled : 0;
-      if (hole_p[r * W + x]) unfilled[r].push_back(static_cast<int32_t>(x));
-    }
+    for (int64_t x = 0; x < W; ++x)
+      if (hole_p[r * W + x]) holes[r].push_back(static_cast<int32_t>(x));
+    horizontal_distance(holes[r], hd_p + r * W, W, std::max(F, 0));
   });
-  for (int k = 1; k <= F; ++k) {
-    filled_at[k].resize(static_cast<size_t>(rows));
-    level_pass(lev_p, unfilled, H, W, k, [&](int64_t r, int64_t, int64_t, int64_t x, uint32_t) {
-      filled_at[k][r].push_back(static_cast<int32_t>(x));
-    });
-  }
+  compute_levels(hd_p, lev_p, holes, H, W, F);
   const bool* valid_p = valid.data_ptr<bool>();
   const float bl = static_cast<float>(baseline);
 
@@ -233,12 +257,16 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cpu(const at::Tensor& grad_re
                 cand.clear();
                 for (int64_t dy = -1; dy <= 1; ++dy) {
                   if (y + dy < 0 || y + dy >= H) continue;
-                  for (const int32_t x : filled_at[k][r + dy])
+                  const std::vector<int32_t>& list = holes[r + dy];
+                  const auto range = level_range(list, lev_p + (r + dy) * W, k);
+                  for (size_t i = range.first; i < range.second; ++i) {
+                    const int32_t x = list[i];
                     for (int32_t xx = std::max<int32_t>(0, x - 1); xx <= std::min<int64_t>(W - 1, x + 1); ++xx)
                       if (stamp[xx] != r) {
                         stamp[xx] = static_cast<int32_t>(r);
                         cand.push_back(xx);
                       }
+                  }
                 }
                 const uint8_t* lev = lev_p + b * HW;
                 for (const int32_t x : cand) {
