@@ -108,22 +108,35 @@ def _eval_table(before: dict | None, after: dict | None) -> str:
 
 
 def cmd_train(args) -> int:
-    from .trainer import TrainingError, evaluate, resolve_device, train
+    from .trainer import TrainingError, train
 
     if args.resume:
         from .checkpoint import CheckpointError, load_checkpoint
+        from .config import Config, apply_overrides, from_dict
 
+        other = [n for n in ("config", "preset", "model", "data", "data_root") if getattr(args, n) is not None]
+        if other or args.overrides:
+            names = [f"--{n.replace('_', '-')}" for n in other] + (["--set"] if args.overrides else [])
+            raise CLIError(f"--resume continues the job of the checkpoint; only --steps, --device and --out "
+                           f"may change (got {', '.join(names)})")
         try:
             ckpt = load_checkpoint(args.resume)
         except CheckpointError as exc:
             raise CLIError(str(exc)) from None
-        from .config import Config, from_dict
-
         cfg = from_dict(Config, ckpt["config"])
+        extra = []
+        if args.steps is not None:  # train further (the cosine is then stretched to the new length)
+            if args.steps < ckpt["step"]:
+                raise CLIError(f"--steps {args.steps} is before the checkpoint's step {ckpt['step']}")
+            extra.append(f"train.steps={args.steps}")
+        if args.device is not None:
+            extra.append(f"train.device={args.device}")
+        cfg = resolve(apply_overrides(cfg, extra))
         out = Path(args.out) if args.out else Path(args.resume).resolve().parent
     else:
         cfg = _build_config(args)
-        out = Path(args.out) if args.out else Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.model.name}-{cfg.framework.preset}"
+        out = Path(args.out) if args.out else (
+            Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.model.name}-{cfg.framework.preset}")
     rank = int(os.environ.get("RANK", "0"))
     if rank == 0:
         print(f"pseudostereo train: model {cfg.model.name}, preset {cfg.framework.preset}, data {cfg.data.name}, "

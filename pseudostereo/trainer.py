@@ -325,13 +325,14 @@ def _all_ok(flag: bool, device: torch.device, world: int) -> bool:
 # The loop
 
 
-def train(cfg: Config, out_dir: str | Path, resume: str | Path | None = None, progress: bool = True,
+def train(cfg: Config | None, out_dir: str | Path, resume: str | Path | None = None, progress: bool = True,
           stop_after: int | None = None, data=None) -> TrainResult:
     """Run (or resume) a training job.
 
     Args:
-        cfg: configuration (resolved here); with ``resume`` the checkpoint's config is used instead, so a
-            resumed job is the job that was started.
+        cfg: configuration (resolved here). With ``resume``, None means the checkpoint's own config (the job
+            that was started, continued exactly); a config given with ``resume`` is used as is (the CLI
+            passes the checkpoint's config with ``--steps``/``--device`` changed).
         out_dir: run folder: ``config.yaml``, ``log.txt``, ``tb/``, ``checkpoint.pt`` (latest),
             ``checkpoint_<step>.pt`` (periodic), ``eval.json``.
         resume: checkpoint to continue from exactly.
@@ -345,7 +346,8 @@ def train(cfg: Config, out_dir: str | Path, resume: str | Path | None = None, pr
     ckpt = None
     if resume is not None:
         ckpt = load_checkpoint(resume)
-        cfg = from_dict(Config, ckpt["config"])
+        if cfg is None:
+            cfg = from_dict(Config, ckpt["config"])
     cfg = resolve(cfg)
     tc = cfg.train
     if tc.batch_size % world:
@@ -402,6 +404,9 @@ def train(cfg: Config, out_dir: str | Path, resume: str | Path | None = None, pr
     loader = DataLoader(SeededSamples(dataset, pipeline), batch_size=bpr, sampler=sampler,
                         num_workers=cfg.data.workers, collate_fn=_collate, pin_memory=device.type == "cuda",
                         worker_init_fn=_worker_init if cfg.data.workers else None,
+                        # spawn, not fork: a forked worker can deadlock on thread pools (OpenCV's, OpenMP's)
+                        # that the parent already used, e.g. while generating the evaluation scenes
+                        multiprocessing_context="spawn" if cfg.data.workers else None,
                         persistent_workers=False, prefetch_factor=4 if cfg.data.workers else None)
 
     log = _Logger(out_dir, is_main)

@@ -122,3 +122,15 @@ def test_torchrun_gloo_two_processes(tmp_path):
     ck = load_checkpoint(out / "checkpoint.pt")
     assert ck["step"] == 3 and ck["extra"]["world"] == 2
     assert p.stdout.count("pseudostereo train: model tiny") == 1  # rank-0 logging only
+
+
+def test_resume_from_cli_trains_further_and_rejects_other_options(trained, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(trained, run)
+    assert main(["train", "--resume", str(run / "checkpoint.pt"), "--steps", "4", "--no-progress"]) == 0
+    assert load_checkpoint(run / "checkpoint.pt")["step"] == 4
+    e = _err(capsys, ["train", "--resume", str(run / "checkpoint.pt"), "--preset", "a"])
+    assert "only --steps, --device and --out" in e and "--preset" in e
+    assert "before the checkpoint's step" in _err(capsys, ["train", "--resume", str(run / "checkpoint.pt"), "--steps", "2"])

@@ -190,7 +190,7 @@ class NaNModel(nn.Module):
         return [d] if self.training else d
 
 
-@pytest.mark.filterwarnings("ignore:Detected call of `lr_scheduler.step\(\)`")
+@pytest.mark.filterwarnings(r"ignore:Detected call of `lr_scheduler.step\(\)`")
 def test_nan_guard_skips_then_stops(tmp_path, small_data, monkeypatch):
     import pseudostereo.models as models
 
