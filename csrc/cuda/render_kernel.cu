@@ -105,12 +105,14 @@ __global__ void fill_pass_kernel(const img_t* __restrict__ image, const disp_t* 
   }
 }
 
-__global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ level, int64_t N, int64_t H,
-                             int64_t W, int F) {
+// Levels from the hole mask; also clears the flags of written extra-gradients (saves a memset launch).
+__global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ level, uint8_t* __restrict__ eflag,
+                             int64_t N, int64_t H, int64_t W, int F) {
   const int64_t HW = H * W;
   for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
     const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
     level[i] = fill_level(hole + b * HW, H, W, y, x, F);
+    eflag[i] = 0;
   }
 }
 
@@ -229,9 +231,9 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const int F = effective_fill_iters(fill_iters, H, W);
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
   at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
-  at::Tensor eflag = at::zeros({B, 1, H, W}, hole.options().dtype(at::kByte));
-  level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(), N, H, W,
-                                                        F);
+  at::Tensor eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(),
+                                                        eflag.data_ptr<uint8_t>(), N, H, W, F);
   C10_CUDA_KERNEL_LAUNCH_CHECK();
 
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "render_backward_cuda_image", [&] {
