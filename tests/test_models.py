@@ -10,8 +10,10 @@ from pseudostereo.models import count_parameters, create_model, list_models, loa
 
 # Per-variant keyword arguments that keep CPU tests fast (fewer recurrent iterations); patterns match names.
 FAST_KWARGS = {
-    "monster*": dict(iters=2, mutual_iters=1),
+    "monster*": dict(iters=2, mutual_iters=1, max_disp=64),
     "gmstereo*regrefine*": dict(num_refine=1),
+    "psmnet": dict(max_disp=64),
+    "tiny": dict(max_disp=64),
 }
 MODELS = list_models()
 
@@ -338,7 +340,7 @@ def test_grad_checkpoint_gives_the_same_gradients(name):
     grads = []
     for flag in (False, True):
         torch.manual_seed(0)
-        model = create_model(name, grad_checkpoint=flag).train()
+        model = create_model(name, grad_checkpoint=flag, **({"max_disp": 64} if name == "psmnet" else {})).train()
         for m in model.modules():  # BatchNorm statistics would move twice under recomputation
             if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
                 m.eval()

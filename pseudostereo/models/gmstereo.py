@@ -276,6 +276,11 @@ class _SelfAttnPropagation(nn.Module):
                 nn.init.xavier_uniform_(p)
 
     def forward(self, feat, disp, radius):
+        # float32 throughout: the output is a disparity, bf16 would quantise it to ~1/256 of its value
+        with torch.autocast(feat.device.type, enabled=False):
+            return self._forward(feat.float(), disp.float(), radius)
+
+    def _forward(self, feat, disp, radius):
         b, c, h, w = feat.shape
         tokens = feat.flatten(2).transpose(1, 2)  # [B, hw, C]
         q = self.q_proj(tokens)
@@ -300,9 +305,10 @@ def global_matching(f0, f1, max_disp: float):
     """Softmax over the candidates ``x0 - max_disp <= x1 <= x0`` on the same row (``max_disp`` in pixels at
     this resolution): disparity [B, 1, h, w] (pixels at this resolution)."""
     b, c, h, w = f0.shape
-    a = f0.permute(0, 2, 3, 1)  # [B, h, w, C]
-    bt = f1.permute(0, 2, 1, 3)  # [B, h, C, w]
-    corr = (a @ bt) / math.sqrt(c)  # [B, h, w0, w1]
+    with torch.autocast(f0.device.type, enabled=False):  # scores in float32: bf16 would blur the softmax
+        a = f0.float().permute(0, 2, 3, 1)  # [B, h, w, C]
+        bt = f1.float().permute(0, 2, 1, 3)  # [B, h, C, w]
+        corr = (a @ bt) / math.sqrt(c)  # [B, h, w0, w1]
     x = torch.arange(w, device=f0.device)
     d = x.view(w, 1) - x.view(1, w)  # candidate disparity x0 - x1
     invalid = (d < 0) | (d > max_disp)
@@ -317,7 +323,8 @@ def local_matching(f0, f1_warped, radius):
     """Residual disparity from 2R+1 candidates around the current one (right features already warped)."""
     b, c, h, w = f0.shape
     size = 2 * radius + 1
-    padded = F.pad(f1_warped, (radius, radius))
+    f0 = f0.float()
+    padded = F.pad(f1_warped.float(), (radius, radius))
     # candidate j samples the warped right features at x + (j - R), i.e. a disparity change of (R - j)
     corr = torch.stack([(f0 * padded[..., j: j + w]).sum(1) for j in range(size)], dim=1) / math.sqrt(c)
     prob = torch.softmax(corr.float(), dim=1)
@@ -328,7 +335,8 @@ def local_matching(f0, f1_warped, radius):
 def local_correlation_2d(f0, f1_warped, radius):
     """[B, (2R+1)^2, h, w] correlation of f0 with the warped right features in a (2R+1)^2 window."""
     b, c, h, w = f0.shape
-    padded = F.pad(f1_warped, (radius, radius, radius, radius))
+    f0 = f0.float()
+    padded = F.pad(f1_warped.float(), (radius, radius, radius, radius))
     size = 2 * radius + 1
     out = [(f0 * padded[:, :, dy: dy + h, dx: dx + w]).sum(1) for dy in range(size) for dx in range(size)]
     return torch.stack(out, dim=1) / math.sqrt(c)

@@ -189,15 +189,18 @@ def warp_right_to_left(right: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
     """Backward-warp the right view to the left view: samples ``right`` at ``x - disp`` (bilinear, zeros off-image).
 
     ``right``: [B, C, H, W]; ``disp``: [B, 1, H, W] left-view disparity in pixels of this resolution.
-    Returns [B, C, H, W] aligned with the left view.
+    Returns float32 [B, C, H, W] aligned with the left view. Computed in float32 even under autocast: sampling
+    coordinates in bf16 would be off by up to a quarter pixel at 128 px.
     """
     b, _, h, w = right.shape
-    xs = torch.arange(w, device=right.device, dtype=disp.dtype).view(1, 1, w).expand(b, h, w)
-    ys = torch.arange(h, device=right.device, dtype=disp.dtype).view(1, h, 1).expand(b, h, w)
-    gx = 2.0 * (xs - disp[:, 0]) / max(w - 1, 1) - 1.0
-    gy = 2.0 * ys / max(h - 1, 1) - 1.0
-    grid = torch.stack((gx, gy), dim=-1).to(right.dtype)
-    return F.grid_sample(right, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    with torch.autocast(right.device.type, enabled=False):
+        disp = disp.float()
+        xs = torch.arange(w, device=right.device, dtype=torch.float32).view(1, 1, w).expand(b, h, w)
+        ys = torch.arange(h, device=right.device, dtype=torch.float32).view(1, h, 1).expand(b, h, w)
+        gx = 2.0 * (xs - disp[:, 0]) / max(w - 1, 1) - 1.0
+        gy = 2.0 * ys / max(h - 1, 1) - 1.0
+        grid = torch.stack((gx, gy), dim=-1)
+        return F.grid_sample(right.float(), grid, mode="bilinear", padding_mode="zeros", align_corners=True)
 
 
 class ResBlock(nn.Module):
