@@ -56,6 +56,9 @@ def parse_args(argv=None):
     p.add_argument("--nan-batch", type=int, default=0, help="batch of the NaN check (default: --batch)")
     p.add_argument("--json", default=None, help="write the results here")
     p.add_argument("--no-time", action="store_true", help="skip the timings (parameters and saved_gib only)")
+    p.add_argument("--nan-only", action="store_true", help="run only the --nan-steps check")
+    p.add_argument("--no-tf32", action="store_true",
+                   help="disable TF32 in cuDNN convolutions (on by default in PyTorch) and matmuls: true fp32")
     args = p.parse_args(argv)
     if args.device == "cuda" and not torch.cuda.is_available():
         p.error("--device cuda but torch.cuda.is_available() is False")
@@ -64,6 +67,12 @@ def parse_args(argv=None):
             p.error(f"--precisions: unknown precision {prec!r} (use fp32, bf16)")
     if min(args.batch, args.height, args.width, args.iters) < 1:
         p.error("--batch, --height, --width and --iters must be >= 1")
+    try:
+        args.overrides = json.loads(args.model_kwargs)
+    except json.JSONDecodeError as exc:
+        p.error(f"--model-kwargs is not valid JSON: {exc}")
+    if not isinstance(args.overrides, dict):
+        p.error('--model-kwargs must be a JSON object {"model": {kwarg: value}}')
     return args
 
 
@@ -258,7 +267,8 @@ def environment(device):
     env = {"torch": torch.__version__, "python": platform.python_version(), "platform": platform.platform(),
            "device": device.type, "threads": torch.get_num_threads()}
     if device.type == "cuda":
-        env.update(gpu=torch.cuda.get_device_name(), cuda=torch.version.cuda, cudnn=torch.backends.cudnn.version())
+        env.update(gpu=torch.cuda.get_device_name(), cuda=torch.version.cuda, cudnn=torch.backends.cudnn.version(),
+                   cudnn_tf32=torch.backends.cudnn.allow_tf32, matmul_tf32=torch.backends.cuda.matmul.allow_tf32)
     else:
         env.update(cpu=platform.processor() or platform.machine())
     return env
@@ -271,8 +281,13 @@ def main(argv=None):
     device = torch.device(args.device)
     if device.type == "cuda":
         torch.backends.cudnn.benchmark = True
-    overrides = json.loads(args.model_kwargs)
-    names = select_models(args.models)
+        if args.no_tf32:
+            torch.backends.cudnn.allow_tf32 = False
+            torch.backends.cuda.matmul.allow_tf32 = False
+    overrides = args.overrides
+    names = [] if args.nan_only else select_models(args.models)
+    if args.nan_only and not args.nan_steps:
+        raise SystemExit("--nan-only needs --nan-steps N")
     env = environment(device)
     print("# " + ", ".join(f"{k}={v}" for k, v in env.items()))
     print(f"# input {args.batch}x3x{args.height}x{args.width}, channels_last={args.channels_last}, "
@@ -282,6 +297,12 @@ def main(argv=None):
     print(header)
     print("-" * len(header))
     rows = []
+
+    def save(result):  # written after every row, so a run cut short still leaves its numbers
+        if args.json:
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.json).write_text(json.dumps(result, indent=2))
+
     for name in names:
         for prec in args.precisions.split(","):
             row = bench_one(name, overrides.get(name, {}), args, device, prec)
@@ -291,6 +312,7 @@ def main(argv=None):
                   f"{fmt(row.get('fwd_bwd_ms'), '%.1f'):>12}{fmt(row.get('peak_mem_gib'), '%.2f'):>10}"
                   f"{fmt(row.get('saved_gib'), '%.2f'):>11}  {row['status']}",
                   flush=True)
+            save({"environment": env, "args": {k: v for k, v in vars(args).items()}, "rows": rows, "partial": True})
     speedups = {}
     for name in names:
         r = {row["precision"]: row for row in rows if row["model"] == name and row["status"] == "ok"}
@@ -305,9 +327,8 @@ def main(argv=None):
         print(f"NaN check: psmnet bf16, {nan['steps']} steps at batch {nan['batch']}: "
               f"{len(nan['non_finite_steps'])} non-finite steps, loss {nan['loss_first']} -> {nan['loss_last']}, "
               f"{nan['seconds']:.1f} s")
+    save(result)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result, indent=2))
         print(f"wrote {args.json}")
     return 0
 
