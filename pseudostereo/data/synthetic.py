@@ -392,40 +392,54 @@ def _raycast(scene: Scene, view: str) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return zbuf, win, u
 
 
-def _visible_in_other(scene: Scene, view: str, disp: np.ndarray) -> np.ndarray:
+def _visible_in_other(scene: Scene, view: str, disp: np.ndarray, win: np.ndarray) -> np.ndarray:
     """bool [H, W]: the pixel's surface point is inside the other view and no surface is in front of it there.
 
     For a left pixel (x, y) with disparity d the point is seen by the right camera at the continuous column
     ``xr = x - d``; it is occluded iff a surface k covers the right ray at ``xr`` with disparity
-    ``d_k > d + eps``. Symmetrically for right pixels at left column ``x + d``.
+    ``d_k > d + eps``. Symmetrically for right pixels at left column ``x + d``. ``win`` (the surface index
+    of every pixel) only narrows the search: a plane never occludes its own points.
     """
     h, w = scene.size
     xs = np.arange(w, dtype=np.float32)[None]
-    other = xs - disp if view == "left" else xs + disp
+    sign = -1.0 if view == "left" else 1.0
+    other = xs + np.float32(sign) * disp
     inside = (other >= -0.5) & (other < w - 0.5)
     occluded = np.zeros((h, w), dtype=bool)
     ys = np.arange(h, dtype=np.float32)[:, None]
-    for s in scene.surfaces:
+    dmin, dmax = float(disp.min()), float(disp.max())
+    for k, s in enumerate(scene.surfaces):
+        if s.kind == "background":
+            fg = np.nonzero(win != 0)  # background pixels cannot be occluded by the background plane
+            if fg[0].size == 0:
+                continue
+            xo, Y, dv = other[fg], ys[fg[0], 0], disp[fg]
+            dk = s.disp_right(xo, Y) if view == "left" else s.disp_left(xo, Y)
+            occluded[fg] |= dk > dv + _EPS
+            continue
         u0, u1, y0, y1 = s.bbox
         r0, r1 = max(0, int(np.floor(y0))), min(h, int(np.ceil(y1)) + 1)
-        if r0 >= r1:
+        lo, hi = s.right_bbox() if view == "left" else (u0, u1)
+        # columns x whose other-view column x + sign * d can fall in [lo - 1, hi + 1]
+        if view == "left":
+            c0, c1 = lo - 1 + dmin, hi + 1 + dmax
+        else:
+            c0, c1 = lo - 1 - dmax, hi + 1 - dmin
+        c0, c1 = max(0, int(np.floor(c0))), min(w, int(np.ceil(c1)) + 1)
+        if r0 >= r1 or c0 >= c1:
             continue
-        xo, Y, dv = other[r0:r1], ys[r0:r1], disp[r0:r1]
+        xo, Y, dv = other[r0:r1, c0:c1], ys[r0:r1], disp[r0:r1, c0:c1]
         if view == "left":  # other view is the right one: surface seen at right column xo
-            lo, hi = s.right_bbox()
             dk = s.disp_right(xo, Y)
             u = xo + dk
         else:
-            lo, hi = u0, u1
             dk = s.disp_left(xo, Y)
             u = xo
-        cand = (dk > dv + _EPS)
-        if s.kind != "background":
-            cand &= (xo >= lo - 1) & (xo <= hi + 1)
-            if not cand.any():
-                continue
-            cand &= s.covers(u, Y)
-        occluded[r0:r1] |= cand
+        cand = (dk > dv + _EPS) & (xo >= lo - 1) & (xo <= hi + 1)
+        if not cand.any():
+            continue
+        cand &= s.covers(u, Y)
+        occluded[r0:r1, c0:c1] |= cand
     return inside & ~occluded
 
 
@@ -464,14 +478,24 @@ def _texture(s: Surface, atlas: np.ndarray, u: np.ndarray, y: np.ndarray) -> np.
         g += amp * np.tanh(np.float32(3.0) * np.sin(p * om) * np.sin(q * om + np.float32(t["phase"])))
     elif t["pattern"] == 3:  # a gradient across the surface
         g += amp * np.tanh((p - A[0, 2]) * (om / np.float32(8.0)))
-    mix = np.clip(g * np.float32(t["contrast"]) + np.float32(0.5), 0.0, 1.0)
-    shade = (p - A[0, 2]) * t["shade"][0] + (q - A[1, 2]) * t["shade"][1] + np.float32(1.0)
+    g *= np.float32(t["contrast"])
+    g += np.float32(0.5)
+    mix = np.clip(g, 0.0, 1.0, out=g)
+    sh = t["shade"]
+    shade = p * sh[0]
+    shade += q * sh[1]
+    shade += np.float32(1.0) - sh[0] * A[0, 2] - sh[1] * A[1, 2]
     np.clip(shade, 0.5, 1.5, out=shade)
-    n3 = noise[..., 3]
     c0, dc, hue = t["c0"], t["c1"] - t["c0"], t["hue"]
+    # out[c] = (mix * dc[c] + n3 * hue[c] + c0[c]) * shade, written without temporaries per channel
+    a = mix * shade
+    b = noise[..., 3] * shade
     out = np.empty((3,) + u.shape, dtype=np.float32)
     for c in range(3):
-        out[c] = (mix * dc[c] + n3 * hue[c] + c0[c]) * shade
+        o = out[c]
+        np.multiply(a, dc[c], out=o)
+        o += b * hue[c]
+        o += shade * c0[c]
     return out
 
 
@@ -536,7 +560,7 @@ def render_scene(scene: Scene, quantize: bool = True) -> dict[str, np.ndarray]:
         out[view] = _camera(img, scene.camera[0 if view == "left" else 1], quantize)
         out["disp" + suffix] = d
         out["obj_map" + suffix] = win
-        out["noc" + suffix] = _visible_in_other(scene, view, d)
+        out["noc" + suffix] = _visible_in_other(scene, view, d, win)
     return out
 
 
