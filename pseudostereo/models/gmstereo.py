@@ -26,7 +26,7 @@ then the final one(s)), all at full resolution; eval returns the final one.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 import torch.nn as nn

@@ -6,7 +6,6 @@ convention. A family implements only :meth:`StereoModel.predict`.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import asdict
 
 import torch
@@ -85,7 +84,7 @@ class StereoModel(nn.Module):
         ph, pw = (-h) % m, (-w) % m
         left, right = self.normalize(left.float()), self.normalize(right.float())
         if ph or pw:
-            # replicate needs pad < size for 'reflect' only; 'replicate' works for any size.
+            # edge replication works for any pad size (reflection would need pad < size)
             left = F.pad(left, (0, pw, 0, ph), mode="replicate")
             right = F.pad(right, (0, pw, 0, ph), mode="replicate")
         preds = self.predict(left, right)
@@ -171,18 +170,8 @@ def convex_upsample(disp: torch.Tensor, mask: torch.Tensor, factor: int) -> torc
     return up.permute(0, 1, 4, 2, 5, 3).reshape(b, 1, h * factor, w * factor)
 
 
-def upsample_disp(disp: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-    """Bilinear upsampling of a disparity map to ``size`` (H, W), values scaled by the width ratio."""
-    scale = size[1] / disp.shape[-1]
-    return F.interpolate(disp, size=size, mode="bilinear", align_corners=False) * scale
-
-
 def count_parameters(model: nn.Module, trainable_only: bool = True) -> int:
     return sum(p.numel() for p in model.parameters() if p.requires_grad or not trainable_only)
-
-
-def round_up(x: int, m: int) -> int:
-    return int(math.ceil(x / m) * m)
 
 
 def warp_right_to_left(right: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:

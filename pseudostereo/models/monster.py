@@ -33,7 +33,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .layers import ResBlock, StereoModel, conv_bn, conv_bn_3d, convex_upsample, group_correlation, soft_argmin, upsample_disp
+from .layers import ResBlock, StereoModel, conv_bn, conv_bn_3d, convex_upsample, group_correlation, soft_argmin
 from .registry import register_model
 from .vit import ENCODER_CONFIGS, PATCH, DPTHead, ViTEncoder, remap_depth_anything_v2
 
