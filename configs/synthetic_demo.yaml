@@ -3,29 +3,29 @@
 # runs exactly the same job (tests/test_trainer.py checks that they are equal).
 model:
   name: tiny
-  kwargs: {max_disp: 64}          # 128x256 scenes have disparities up to W/4 = 64 px
+  kwargs: {max_disp: 32}          # 64x128 scenes have disparities up to W/4 = 32 px
 data:
   name: synthetic
-  kwargs: {n: 4000, seed: 0, size: [128, 256]}
-  crop: [96, 192]
+  kwargs: {n: 4000, seed: 0, size: [64, 128]}
+  crop: [48, 96]
   margin: 32
   workers: 1
 framework:
   preset: g
-  real_pairs_steps: 50            # the authors' 500, scaled to a 600-step run
+  real_pairs_steps: 200           # the authors' 500 of a long run; here a quarter of the run
 loss:
-  smooth_ramp_steps: 300
+  smooth_ramp_steps: 400
   smooth_end: 0.1
 optim:
-  lr: 1.0e-3                      # a 0.4 M-parameter model from scratch in 600 steps
+  lr: 1.0e-3                      # a 0.4 M-parameter model from scratch in 800 steps
   min_lr: 1.0e-4
 train:
-  steps: 600
-  batch_size: 4
-  log_every: 20
-  image_every: 100
-  ckpt_every: 200
+  steps: 800
+  batch_size: 8
+  log_every: 50
+  image_every: 200
+  ckpt_every: 400
 eval:
   dataset: synthetic
-  kwargs: {n: 8, seed: 1000003, size: [128, 256]}   # held-out scenes: another seed than training
+  kwargs: {n: 16, seed: 1000003, size: [64, 128]}   # held-out scenes: another seed than training
   before_after: true

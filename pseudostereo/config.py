@@ -172,16 +172,16 @@ def embedded_default() -> Config:
     Tuned to learn within about 5 minutes on a 2-core CPU (docs/training.md has the measurement).
     """
     c = Config()
-    # 128 x 256 scenes have disparities up to 64 px (W / 4); the tiny model's range matches them.
-    c.model = ModelConfig(name="tiny", kwargs={"max_disp": 64})
-    c.data = DataConfig(name="synthetic", kwargs={"n": 4000, "seed": 0, "size": [128, 256]}, crop=[96, 192],
+    # 64 x 128 scenes have disparities up to 32 px (W / 4); the tiny model's range matches them.
+    c.model = ModelConfig(name="tiny", kwargs={"max_disp": 32})
+    c.data = DataConfig(name="synthetic", kwargs={"n": 4000, "seed": 0, "size": [64, 128]}, crop=[48, 96],
                         margin=32, workers=1)
-    c.framework.real_pairs_steps = 50
-    c.loss.smooth_ramp_steps = 300
+    c.framework.real_pairs_steps = 200  # a quarter of the run: pseudo views need a generator that matches
+    c.loss.smooth_ramp_steps = 400
     c.loss.smooth_end = 0.1
     c.optim = OptimConfig(lr=1e-3, min_lr=1e-4)
-    c.train = TrainConfig(steps=600, batch_size=4, device="auto", log_every=20, image_every=100, ckpt_every=200)
-    c.eval = EvalConfig(dataset="synthetic", kwargs={"n": 8, "seed": 1_000_003, "size": [128, 256]}, before_after=True)
+    c.train = TrainConfig(steps=800, batch_size=8, device="auto", log_every=50, image_every=200, ckpt_every=400)
+    c.eval = EvalConfig(dataset="synthetic", kwargs={"n": 16, "seed": 1_000_003, "size": [64, 128]}, before_after=True)
     return c
 
 
