@@ -153,3 +153,34 @@ def test_pipeline_flip_equals_flip_then_crop(width):
         assert torch.equal(b["right_wide"][:, :, :real], f["right"][:, y0:y0 + 24, x0:x0 + real])
         for k in ("disp", "disp_right", "noc", "noc_right", "obj_map", "obj_map_right", "valid"):
             assert torch.equal(b[k], f[k][:, y0:y0 + 24, x0:x0 + 64]), k
+
+
+def test_workers_do_not_deadlock_after_parallel_opencv(tmp_path):
+    """A DataLoader worker forked after the parent ran OpenCV's thread pool used to hang in cv2.setNumThreads.
+
+    The hang was intermittent (about one run in two of the data tests); this runs the scenario with 4 forked
+    workers so that a regression has a fair chance to show, bounded by a timeout instead of hanging CI."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = tmp_path / "fork_after_cv2.py"
+    script.write_text(
+        "import cv2, numpy as np, torch\n"
+        "cv2.setNumThreads(2)\n"
+        "x = np.random.rand(256, 512, 3).astype(np.float32)\n"
+        "for _ in range(20):\n"
+        "    cv2.GaussianBlur(x, (0, 0), 1.0); cv2.resize(x, (1024, 512))\n"
+        "from torch.utils.data import DataLoader\n"
+        "from pseudostereo.data import SyntheticStereo\n"
+        "from pseudostereo.data.pipeline import TrainPipeline, worker_init_fn\n"
+        "ds = SyntheticStereo(n=4, seed=0, size=(48, 96), transform=TrainPipeline(crop=(32, 64), margin=16))\n"
+        "for _ in range(2):\n"
+        "    b = next(iter(DataLoader(ds, batch_size=2, num_workers=2, worker_init_fn=worker_init_fn)))\n"
+        "print('ok', tuple(b['left'].shape))\n"
+    )
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**__import__("os").environ, "PYTHONPATH": root}
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "ok (2, 3, 32, 64)" in r.stdout

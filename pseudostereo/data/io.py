@@ -41,6 +41,13 @@ __all__ = [
 
 PathLike = str | os.PathLike
 
+# OpenCV's worker-thread pool does not survive fork(): a DataLoader worker forked after the parent process
+# ran a parallel OpenCV function deadlocks as soon as it calls cv2.setNumThreads (pthread_cond_destroy on the
+# pool's inherited condition variable; observed here with the default fork start method). The data code
+# therefore runs OpenCV single-threaded in every process from the moment it is imported; DataLoader workers
+# provide the parallelism. (Calling setNumThreads in the parent, before any fork, is safe.)
+cv2.setNumThreads(1)
+
 _H5PY_MESSAGE = (
     "reading or writing Spring .dsp5 files needs h5py, an optional dependency: "
     "`pip install h5py` (or `pip install pseudostereo[spring]`)"

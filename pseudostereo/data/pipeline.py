@@ -196,8 +196,10 @@ def unpad(x: torch.Tensor, padding: Padding) -> torch.Tensor:
 
 
 def worker_init_fn(worker_id: int) -> None:
-    """DataLoader worker setup: one thread per worker for torch and OpenCV (no oversubscription)."""
-    import cv2
+    """DataLoader worker setup: one torch thread per worker (no oversubscription of the cores).
 
+    OpenCV is already single-threaded (set when ``pseudostereo.data.io`` is imported, in the parent); it is
+    deliberately not touched here: ``cv2.setNumThreads`` in a forked worker deadlocks when the parent's
+    OpenCV pool had started (see ``pseudostereo/data/io.py``).
+    """
     torch.set_num_threads(1)
-    cv2.setNumThreads(1)
