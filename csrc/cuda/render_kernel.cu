@@ -83,24 +83,43 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
   }
 }
 
+// One fill pass. Each thread scans 16 consecutive level bytes with one 16-byte load (the level map is
+// allocated by us, so aligned) and works only on the unfilled pixels among them.
 template <typename img_t, typename disp_t>
 __global__ void fill_pass_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
                                  img_t* out, disp_t* rdisp, uint8_t* level, int64_t N,
                                  int64_t C, int64_t H, int64_t W, int k, bool last) {
   const int64_t HW = H * W;
-  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
-    uint8_t* lev = level + (i / HW) * HW;
-    const int64_t p = i % HW;
-    if (LevelLoad()(lev + p) != kUnfilled) continue;
-    const int64_t b = i / HW, y = p / W, x = p - y * W;
-    const uint32_t m = neighbours_below(lev, H, W, y, x, k);
-    if (m != 0) {
-      fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
-      fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
-      level_store(lev + p, static_cast<uint8_t>(k));
-    } else if (last) {
-      copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
-      copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
+  const int64_t groups = (N + 15) / 16;
+  for (int64_t g = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; g < groups; g += int64_t(gridDim.x) * blockDim.x) {
+    const int64_t i0 = g * 16;
+    uint32_t todo = 0;  // bit j: pixel i0 + j is unfilled
+    if (i0 + 16 <= N) {
+      // a plain 16-byte load: bytes that other threads set to k in this pass may read either way (see top)
+      const uint4 v = __ldcg(reinterpret_cast<const uint4*>(level + i0));
+      const uint32_t words[4] = {v.x, v.y, v.z, v.w};
+      PS_UNROLL
+      for (int j = 0; j < 16; ++j)
+        if (((words[j / 4] >> (8 * (j % 4))) & 0xffu) == kUnfilled) todo |= 1u << j;
+    } else {
+      for (int j = 0; j < 16 && i0 + j < N; ++j)
+        if (LevelLoad()(level + i0 + j) == kUnfilled) todo |= 1u << j;
+    }
+    while (todo != 0) {
+      const int j = __ffs(todo) - 1;
+      todo &= todo - 1;
+      const int64_t i = i0 + j;
+      const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+      uint8_t* lev = level + b * HW;
+      const uint32_t m = neighbours_below(lev, H, W, y, x, k);
+      if (m != 0) {
+        fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
+        fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
+        level_store(lev + p, static_cast<uint8_t>(k));
+      } else if (last) {
+        copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
+        copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
+      }
     }
   }
 }
@@ -201,7 +220,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
           static_cast<float>(baseline));
       C10_CUDA_KERNEL_LAUNCH_CHECK();
       for (int k = 1; k <= F; ++k) {
-        fill_pass_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
+        fill_pass_kernel<img_t, disp_t><<<blocks_for((N + 15) / 16), kThreads, 0, stream>>>(
             image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
             rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), N, C, H, W, k, k == F);
         C10_CUDA_KERNEL_LAUNCH_CHECK();
