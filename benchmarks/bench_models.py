@@ -48,8 +48,8 @@ def parse_args(argv=None):
     p.add_argument("--width", type=int, default=512)
     p.add_argument("--precisions", default="fp32,bf16", help="comma-separated subset of fp32,bf16")
     p.add_argument("--channels-last", action="store_true", help="convert model and inputs to channels_last")
-    p.add_argument("--warmup", type=int, default=3)
-    p.add_argument("--iters", type=int, default=10)
+    p.add_argument("--warmup", type=int, default=2)
+    p.add_argument("--iters", type=int, default=8)
     p.add_argument("--threads", type=int, default=0, help="torch.set_num_threads (CPU), 0 = leave as is")
     p.add_argument("--model-kwargs", default="{}", help='JSON dict {"model": {kwarg: value}} of overrides')
     p.add_argument("--nan-steps", type=int, default=0, help="bf16 PSMNet training steps checked for NaN")
@@ -292,17 +292,24 @@ def main(argv=None):
     print("# " + ", ".join(f"{k}={v}" for k, v in env.items()))
     print(f"# input {args.batch}x3x{args.height}x{args.width}, channels_last={args.channels_last}, "
           f"warmup={args.warmup}, iters={args.iters} (median)")
-    header = (f"{'model':<28}{'prec':<6}{'params (M)':>11}{'fwd ms':>10}{'fwd+bwd ms':>12}{'peak GiB':>10}"
-              f"{'saved GiB':>11}  status")
-    print(header)
-    print("-" * len(header))
     rows = []
+    nan = None
 
     def save(result):  # written after every row, so a run cut short still leaves its numbers
         if args.json:
             Path(args.json).parent.mkdir(parents=True, exist_ok=True)
             Path(args.json).write_text(json.dumps(result, indent=2))
 
+    if args.nan_steps:  # first: it is a pass / fail target, and a run cut short then still has it
+        nan = nan_check(args, device)
+        print(f"NaN check: psmnet bf16, {nan['steps']} steps at batch {nan['batch']}: "
+              f"{len(nan['non_finite_steps'])} non-finite steps, loss {nan['loss_first']} -> {nan['loss_last']}, "
+              f"{nan['seconds']:.1f} s", flush=True)
+        save({"environment": env, "args": vars(args), "rows": rows, "nan_check": nan, "partial": True})
+    header = (f"{'model':<28}{'prec':<6}{'params (M)':>11}{'fwd ms':>10}{'fwd+bwd ms':>12}{'peak GiB':>10}"
+              f"{'saved GiB':>11}  status")
+    print(header)
+    print("-" * len(header))
     for name in names:
         for prec in args.precisions.split(","):
             row = bench_one(name, overrides.get(name, {}), args, device, prec)
@@ -312,7 +319,7 @@ def main(argv=None):
                   f"{fmt(row.get('fwd_bwd_ms'), '%.1f'):>12}{fmt(row.get('peak_mem_gib'), '%.2f'):>10}"
                   f"{fmt(row.get('saved_gib'), '%.2f'):>11}  {row['status']}",
                   flush=True)
-            save({"environment": env, "args": {k: v for k, v in vars(args).items()}, "rows": rows, "partial": True})
+            save({"environment": env, "args": vars(args), "rows": rows, "nan_check": nan, "partial": True})
     speedups = {}
     for name in names:
         r = {row["precision"]: row for row in rows if row["model"] == name and row["status"] == "ok"}
@@ -321,12 +328,8 @@ def main(argv=None):
     if speedups:
         print("bf16 speed-up (fwd+bwd): " + ", ".join(f"{k} {v:.2f}x" for k, v in speedups.items()))
     result = {"environment": env, "args": vars(args), "rows": rows, "bf16_speedup_fwd_bwd": speedups}
-    if args.nan_steps:
-        nan = nan_check(args, device)
+    if nan is not None:
         result["nan_check"] = nan
-        print(f"NaN check: psmnet bf16, {nan['steps']} steps at batch {nan['batch']}: "
-              f"{len(nan['non_finite_steps'])} non-finite steps, loss {nan['loss_first']} -> {nan['loss_last']}, "
-              f"{nan['seconds']:.1f} s")
     save(result)
     if args.json:
         print(f"wrote {args.json}")
