@@ -25,6 +25,7 @@ train:
   log_every: 50
   image_every: 200
   ckpt_every: 400
+  threads: 1                      # one compute thread + one data worker on a 2-core machine
 eval:
   dataset: synthetic
   kwargs: {n: 16, seed: 1000003, size: [64, 128]}   # held-out scenes: another seed than training

@@ -38,6 +38,7 @@ def tiny_cfg(steps=4, **over) -> Config:
     cfg.framework.real_pairs_steps = 1
     cfg.train.steps, cfg.train.batch_size, cfg.train.ckpt_every, cfg.train.image_every = steps, 2, 0, 0
     cfg.train.device = "cpu"
+    cfg.train.threads = 0  # leave the test session's thread count alone
     cfg.eval.dataset = None
     cfg.eval.before_after = False
     return apply_overrides(cfg, [f"{k}={v}" for k, v in over.items()])
