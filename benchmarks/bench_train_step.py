@@ -78,10 +78,13 @@ def main(argv=None) -> int:
     p.add_argument("--iters", type=int, default=20)
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: leave as is)")
     p.add_argument("--json", default=None, help="write the results here")
     a = p.parse_args(argv)
 
     warnings.filterwarnings("ignore", message=".*pure-PyTorch reference render.*")
+    if a.threads:
+        torch.set_num_threads(a.threads)
     device = torch.device(a.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         p.error("--device cuda but no CUDA device is available")
