@@ -44,6 +44,15 @@ def tiny_cfg(steps=4, **over) -> Config:
     return apply_overrides(cfg, [f"{k}={v}" for k, v in over.items()])
 
 
+@pytest.fixture
+def one_thread():
+    """Train with one thread (tiny tensors: a second OpenMP thread only waits on a busy machine), then
+    restore the session's thread count."""
+    n = torch.get_num_threads()
+    yield 1
+    torch.set_num_threads(n)
+
+
 @pytest.fixture(scope="module")
 def small_data():
     from pseudostereo.data import build_dataset
@@ -158,10 +167,11 @@ def test_load_model_errors_name_the_path(tmp_path):
 # ---------------------------------------------------------------------------------------- training
 
 
-def test_resume_is_exact(tmp_path, small_data):
+def test_resume_is_exact(tmp_path, small_data, one_thread):
     """2N steps in one go == N steps, a kill, and a resume for N more (deterministic CPU run)."""
     n = 2
-    cfg = tiny_cfg(steps=2 * n, **{"train.deterministic": "true", "framework.branch_per": "sample"})
+    cfg = tiny_cfg(steps=2 * n, **{"train.deterministic": "true", "framework.branch_per": "sample",
+                                   "train.threads": one_thread})
     full = train(cfg, tmp_path / "full", progress=False, data=small_data)
     part = train(cfg, tmp_path / "part", progress=False, data=small_data, stop_after=n)
     assert part.steps == n
@@ -204,7 +214,7 @@ def test_nan_guard_skips_then_stops(tmp_path, small_data, monkeypatch):
 
 
 @pytest.mark.slow
-def test_short_training_run_learns(tmp_path):
+def test_short_training_run_learns(tmp_path, one_thread):
     """Loss falls and EPE improves against the untrained model (tiny, synthetic, preset g).
 
     A fit test: 4 small scenes (disparities up to 12 px) trained on and evaluated on (the tiny model needs
@@ -214,7 +224,7 @@ def test_short_training_run_learns(tmp_path):
     scenes = {"n": 4, "seed": 11, "size": [48, 96], "max_disp": 12.0}
     cfg = tiny_cfg(steps=80, **{"framework.real_pairs_steps": 20, "loss.smooth_ramp": "constant",
                                 "loss.smooth_end": 0.01, "optim.lr": 2e-3, "optim.min_lr": 5e-4,
-                                "train.batch_size": 4})
+                                "train.batch_size": 4, "train.threads": one_thread})
     cfg.model.kwargs = {"max_disp": 16}
     cfg.eval = apply_overrides(Config(), ["eval.dataset=synthetic", "eval.before_after=true"]).eval
     cfg.eval.kwargs = dict(scenes)
