@@ -356,7 +356,7 @@ def sample_scene(rng: np.random.Generator, cfg: SyntheticConfig) -> Scene:
 def _raycast(scene: Scene, view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nearest surface per pixel centre of one view.
 
-    Returns ``(disp float32 [H, W], win int16 [H, W] surface index, u float32 [H, W] left-coordinate of the
+    Returns ``(disp float32 [H, W], win int16 [H, W] surface index, u float32 left coordinate of the
     surface point)``.
     """
     h, w = scene.size
@@ -382,13 +382,11 @@ def _raycast(scene: Scene, view: str) -> tuple[np.ndarray, np.ndarray, np.ndarra
             d = s.disp_left(X, Y)
             u = X
         zr = zbuf[r0:r1, c0:c1]
-        m = (d > zr) & s.covers(u, Y)
-        zr[m] = d[m]
-        win[r0:r1, c0:c1][m] = j
-    if right:
-        u = xs[None] + zbuf
-    else:
-        u = np.broadcast_to(xs[None], (h, w))
+        m = d > zr
+        m &= s.covers(u, Y)
+        np.copyto(zr, d, where=m)
+        np.copyto(win[r0:r1, c0:c1], np.int16(j), where=m)
+    u = xs[None] + zbuf if right else xs[None]  # [H, W] right; [1, W] left (the same row for every row)
     return zbuf, win, u
 
 
@@ -408,14 +406,15 @@ def _visible_in_other(scene: Scene, view: str, disp: np.ndarray, win: np.ndarray
     occluded = np.zeros((h, w), dtype=bool)
     ys = np.arange(h, dtype=np.float32)[:, None]
     dmin, dmax = float(disp.min()), float(disp.max())
+    dve = disp + _EPS  # "in front" threshold of every pixel
     for k, s in enumerate(scene.surfaces):
         if s.kind == "background":
-            fg = np.nonzero(win != 0)  # background pixels cannot be occluded by the background plane
-            if fg[0].size == 0:
-                continue
-            xo, Y, dv = other[fg], ys[fg[0], 0], disp[fg]
-            dk = s.disp_right(xo, Y) if view == "left" else s.disp_left(xo, Y)
-            occluded[fg] |= dk > dv + _EPS
+            # dense (cheaper than gathering the foreground pixels); background pixels cannot be occluded
+            # by the background plane
+            dk = s.disp_right(other, ys) if view == "left" else s.disp_left(other, ys)
+            bg = dk > dve
+            bg &= win != 0
+            occluded |= bg
             continue
         u0, u1, y0, y1 = s.bbox
         r0, r1 = max(0, int(np.floor(y0))), min(h, int(np.ceil(y1)) + 1)
@@ -428,14 +427,25 @@ def _visible_in_other(scene: Scene, view: str, disp: np.ndarray, win: np.ndarray
         c0, c1 = max(0, int(np.floor(c0))), min(w, int(np.ceil(c1)) + 1)
         if r0 >= r1 or c0 >= c1:
             continue
-        xo, Y, dv = other[r0:r1, c0:c1], ys[r0:r1], disp[r0:r1, c0:c1]
+        xo = other[r0:r1, c0:c1]
+        band = xo >= lo - 1
+        band &= xo <= hi + 1
+        rows = np.flatnonzero(band.any(axis=1))
+        if rows.size == 0:
+            continue
+        cols = np.flatnonzero(band.any(axis=0))
+        rr0, rr1, cc0, cc1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1  # the band's box
+        band = band[rr0:rr1, cc0:cc1]
+        r0, r1, c0, c1 = r0 + rr0, r0 + rr1, c0 + cc0, c0 + cc1
+        xo, Y, dv = other[r0:r1, c0:c1], ys[r0:r1], dve[r0:r1, c0:c1]
         if view == "left":  # other view is the right one: surface seen at right column xo
             dk = s.disp_right(xo, Y)
             u = xo + dk
         else:
             dk = s.disp_left(xo, Y)
             u = xo
-        cand = (dk > dv + _EPS) & (xo >= lo - 1) & (xo <= hi + 1)
+        cand = dk > dv
+        cand &= band
         if not cand.any():
             continue
         cand &= s.covers(u, Y)
@@ -456,68 +466,154 @@ def _view_box(s: Surface, view: str, h: int, w: int) -> tuple[int, int, int, int
     return r0, r1, c0, c1
 
 
-def _texture(s: Surface, atlas: np.ndarray, u: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Colour of the surface's texture at surface coordinates (u, y) [h, w] -> float32 [3, h, w].
+def _wrap_atlas(atlas: np.ndarray) -> np.ndarray:
+    """The atlas with its first 2 rows/columns repeated after the last ones ([S + 2, S + 2, 4]).
 
-    The texture is a continuous function of (u, y): an affine map to atlas coordinates (p, q), a bilinear,
-    periodic read of the value-noise atlas (cv2.remap wraps any coordinate), an optional pattern, a
-    two-colour mix, a hue modulation and a shading gradient.
+    With coordinates reduced into ``[0, S]`` by ``_atlas_coords`` every bilinear read of cv2.remap takes
+    its in-bounds path, several times faster than its per-pixel BORDER_WRAP path (most texture
+    coordinates lie outside one period).
+    """
+    return np.ascontiguousarray(np.pad(atlas, ((0, 2), (0, 2), (0, 0)), mode="wrap"))
+
+
+def _atlas_coords(p: np.ndarray) -> np.ndarray:
+    """Atlas coordinate ``p`` reduced into one period: ``p - S * floor(p / S)`` in float32 (new array).
+
+    Exact for ``p >= 0`` and ``p <= -S`` (the read is bit-identical to wrapping inside cv2.remap); for
+    ``p`` in ``(-S, 0)`` the sum rounds to the float32 grid of ``[0, S)`` (at most 2**-17 texel), a
+    change of the texture far below the 8-bit quantum (see docs/data.md).
+    """
+    k = p * np.float32(1.0 / ATLAS_SIZE)
+    np.floor(k, out=k)
+    k *= np.float32(ATLAS_SIZE)
+    return np.subtract(p, k, out=k)
+
+
+_BLOCK = 32768  # pixels per block in _texture: the block's temporaries stay in the core's cache
+
+
+def _texture(s: Surface, atlas_w: np.ndarray, u: np.ndarray, y: np.ndarray, out: np.ndarray | None = None
+             ) -> np.ndarray:
+    """``_texture_block`` over blocks of rows (same values; the temporaries of a block stay in cache)."""
+    h, w = y.shape[0], u.shape[1]
+    if out is None:
+        out = np.empty((3, h, w), dtype=np.float32)
+    step = max(1, _BLOCK // w)
+    for r in range(0, h, step):
+        uu = u[r:r + step] if u.shape[0] == h else u
+        _texture_block(s, atlas_w, uu, y[r:r + step], out[:, r:r + step])
+    return out
+
+
+def _texture_block(s: Surface, atlas_w: np.ndarray, u: np.ndarray, y: np.ndarray, out: np.ndarray | None = None
+                   ) -> np.ndarray:
+    """Colour of the surface's texture at surface coordinates (u, y) -> float32 [3, h, w].
+
+    ``u`` is [h, w] or [1, w] (a row shared by all rows), ``y`` [h, 1] (one value per row); ``atlas_w`` is
+    ``_wrap_atlas(scene.atlas)``. The texture is a continuous function of (u, y): an affine map to atlas
+    coordinates (p, q), a bilinear, periodic read of the value-noise atlas, an optional pattern, a
+    two-colour mix, a hue modulation and a shading gradient. Written with in-place operations and
+    row/column terms computed once; every pixel's arithmetic is the same float32 sequence as before
+    (bit-identical output).
     """
     t = s.texture
     A = t["affine"]
-    p = (u * A[0, 0] + y * A[0, 1]) + A[0, 2]
-    q = (u * A[1, 0] + y * A[1, 1]) + A[1, 2]
-    noise = cv2.remap(atlas, p, q, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)  # [h, w, 4], unit std
+    p = np.add(u * A[0, 0], y * A[0, 1])
+    p += A[0, 2]
+    q = np.add(u * A[1, 0], y * A[1, 1])
+    q += A[1, 2]
+    noise = cv2.remap(atlas_w, _atlas_coords(p), _atlas_coords(q), cv2.INTER_LINEAR,
+                      borderMode=cv2.BORDER_REPLICATE)  # [h, w, 4], unit std; coordinates pre-wrapped
     wt = t["weights"]
-    g = noise[..., 0] * wt[0] + noise[..., 1] * wt[1] + noise[..., 2] * wt[2] + noise[..., 3] * wt[3]
+    g = np.multiply(noise[..., 0], wt[0])
+    tmp = np.multiply(noise[..., 1], wt[1])
+    g += tmp
+    np.multiply(noise[..., 2], wt[2], out=tmp)
+    g += tmp
+    n3 = noise[..., 3]
+    np.multiply(n3, wt[3], out=tmp)
+    g += tmp
     amp = np.float32(3.0 * t["pattern_amp"])
     om = np.float32(t["omega"])
     if t["pattern"] == 1:  # stripes
-        g += amp * np.sin(p * om + np.float32(t["phase"]))
+        np.multiply(p, om, out=tmp)
+        tmp += np.float32(t["phase"])
+        np.sin(tmp, out=tmp)
+        tmp *= amp
+        g += tmp
     elif t["pattern"] == 2:  # checkers with soft edges
-        g += amp * np.tanh(np.float32(3.0) * np.sin(p * om) * np.sin(q * om + np.float32(t["phase"])))
+        np.multiply(p, om, out=tmp)
+        np.sin(tmp, out=tmp)
+        tmp *= np.float32(3.0)
+        t2 = np.multiply(q, om)
+        t2 += np.float32(t["phase"])
+        np.sin(t2, out=t2)
+        tmp *= t2
+        np.tanh(tmp, out=tmp)
+        tmp *= amp
+        g += tmp
     elif t["pattern"] == 3:  # a gradient across the surface
-        g += amp * np.tanh((p - A[0, 2]) * (om / np.float32(8.0)))
+        np.subtract(p, A[0, 2], out=tmp)
+        tmp *= om / np.float32(8.0)
+        np.tanh(tmp, out=tmp)
+        tmp *= amp
+        g += tmp
     g *= np.float32(t["contrast"])
     g += np.float32(0.5)
     mix = np.clip(g, 0.0, 1.0, out=g)
     sh = t["shade"]
-    shade = p * sh[0]
-    shade += q * sh[1]
+    shade = p
+    shade *= sh[0]
+    q *= sh[1]
+    shade += q
     shade += np.float32(1.0) - sh[0] * A[0, 2] - sh[1] * A[1, 2]
     np.clip(shade, 0.5, 1.5, out=shade)
     c0, dc, hue = t["c0"], t["c1"] - t["c0"], t["hue"]
     # out[c] = (mix * dc[c] + n3 * hue[c] + c0[c]) * shade, written without temporaries per channel
-    a = mix * shade
-    b = noise[..., 3] * shade
-    out = np.empty((3,) + u.shape, dtype=np.float32)
+    a = mix
+    a *= shade
+    b = np.multiply(n3, shade, out=q)
+    if out is None:
+        out = np.empty((3,) + p.shape, dtype=np.float32)
     for c in range(3):
-        o = out[c]
+        o = out[c]  # may be a strided view (a block of rows of a larger image)
         np.multiply(a, dc[c], out=o)
-        o += b * hue[c]
-        o += shade * c0[c]
+        np.multiply(b, hue[c], out=tmp)
+        o += tmp
+        np.multiply(shade, c0[c], out=tmp)
+        o += tmp
     return out
 
 
-def _shade(scene: Scene, view: str, win: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Colour of every pixel of a view from its winning surface's texture. -> float32 [3, H, W]."""
+def _shade(scene: Scene, view: str, win: np.ndarray, u: np.ndarray, atlas_w: np.ndarray | None = None
+           ) -> np.ndarray:
+    """Colour of every pixel of a view from its winning surface's texture. -> float32 [3, H, W].
+
+    ``u`` is the left coordinate of every pixel's surface point, [H, W] (or [1, W] for the left view).
+    """
     h, w = scene.size
-    ys = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w))
-    img = _texture(scene.surfaces[0], scene.atlas, u, ys)  # the background is everywhere else
+    ys = np.arange(h, dtype=np.float32)[:, None]
+    if atlas_w is None:
+        atlas_w = _wrap_atlas(scene.atlas)
+    img = np.empty((3, h, w), dtype=np.float32)
+    _texture(scene.surfaces[0], atlas_w, u, ys, out=img)  # the background is everywhere else
+    full = u.shape[0] == h
     for j, s in enumerate(scene.surfaces[1:], start=1):
         box = _view_box(s, view, h, w)
         if box is None:
             continue
         r0, r1, c0, c1 = box
         m = win[r0:r1, c0:c1] == j
-        if not m.any():
+        rows = np.flatnonzero(m.any(axis=1))
+        if rows.size == 0:
             continue
-        rows, cols = np.nonzero(m)
-        rr0, rr1, cc0, cc1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1  # tighten the box
+        cols = np.flatnonzero(m.any(axis=0))
+        rr0, rr1, cc0, cc1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1  # tighten the box
         m = m[rr0:rr1, cc0:cc1]
         r0, c0 = r0 + rr0, c0 + cc0
         r1, c1 = r0 + (rr1 - rr0), c0 + (cc1 - cc0)
-        col = _texture(s, scene.atlas, u[r0:r1, c0:c1], ys[r0:r1, c0:c1])
+        uu = u[r0:r1, c0:c1] if full else u[:, c0:c1]
+        col = _texture(s, atlas_w, uu, ys[r0:r1])
         reg = img[:, r0:r1, c0:c1]
         for c in range(3):
             np.copyto(reg[c], col[c], where=m)
@@ -554,9 +650,10 @@ def render_scene(scene: Scene, quantize: bool = True) -> dict[str, np.ndarray]:
     ``obj_map``, ``obj_map_right`` int16 [H, W] (0 = background).
     """
     out = {}
+    atlas_w = _wrap_atlas(scene.atlas)
     for view, suffix in (("left", ""), ("right", "_right")):
         d, win, u = _raycast(scene, view)
-        img = _shade(scene, view, win, np.ascontiguousarray(u, dtype=np.float32))
+        img = _shade(scene, view, win, u, atlas_w)
         out[view] = _camera(img, scene.camera[0 if view == "left" else 1], quantize)
         out["disp" + suffix] = d
         out["obj_map" + suffix] = win
