@@ -70,7 +70,10 @@ def _build_config(args):
             raise CLIError(f"unknown model {args.model!r} (available: {', '.join(list_models())})")
         overrides.append(f"model.name={args.model}")
     if args.data is not None:
-        overrides.append(f"data.name={args.data}")
+        # the base config's data.kwargs belong to its dataset (the embedded default's are synthetic-scene
+        # options): start another dataset with none; a --set data.kwargs... still applies after this
+        overrides.insert(0, "data.kwargs={}")
+        overrides.insert(0, f"data.name={args.data}")
     if args.data_root is not None:
         if not Path(args.data_root).exists():
             raise CLIError(f"data root not found: {args.data_root}")

@@ -134,3 +134,14 @@ def test_resume_from_cli_trains_further_and_rejects_other_options(trained, tmp_p
     e = _err(capsys, ["train", "--resume", str(run / "checkpoint.pt"), "--preset", "a"])
     assert "only --steps, --device and --out" in e and "--preset" in e
     assert "before the checkpoint's step" in _err(capsys, ["train", "--resume", str(run / "checkpoint.pt"), "--steps", "2"])
+
+
+def test_train_on_real_kitti_files(shared_data, tmp_path):
+    """`--data kitti2015 --data-root` on the real KITTI files of ../shared/data (skips when absent)."""
+    root = shared_data / "kitti2015"
+    out = tmp_path / "kitti"
+    assert main(["train", "--data", "kitti2015", "--data-root", str(root), "--out", str(out), "--steps", "1",
+                 "--device", "cpu", "--set", "data.crop=[64,128]", "--set", "data.workers=0",
+                 "--set", "train.batch_size=2", "--set", "eval.dataset=null", "--no-progress"]) == 0
+    ck = load_checkpoint(out / "checkpoint.pt")
+    assert ck["step"] == 1 and ck["config"]["data"]["name"] == "kitti2015" and ck["config"]["data"]["kwargs"] == {}
