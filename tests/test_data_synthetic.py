@@ -151,3 +151,50 @@ def test_camera_differences_change_only_photometry():
     assert torch.equal(a["disp"], b["disp"]) and torch.equal(a["noc"], b["noc"])
     assert not torch.equal(a["right"], b["right"])
     assert (a["right"] - b["right"]).abs().mean() < 0.1
+
+
+def test_prewrapped_atlas_read_matches_wrapping_remap():
+    """The fast texture read (coordinates reduced into one period, in-bounds remap on the padded atlas)
+    reads the same atlas values as cv2.remap's own BORDER_WRAP: bit-identical where the reduction is exact
+    (p, q >= 0 or <= -S), within float32 rounding of the reduced coordinate elsewhere."""
+    import cv2
+
+    from pseudostereo.data.synthetic import ATLAS_SIZE, _atlas_coords, _wrap_atlas
+
+    rng = np.random.default_rng(1)
+    atlas = _atlas(rng)
+    p = rng.uniform(-3 * ATLAS_SIZE, 4 * ATLAS_SIZE, size=(64, 200)).astype(np.float32)
+    q = rng.uniform(-3 * ATLAS_SIZE, 4 * ATLAS_SIZE, size=(64, 200)).astype(np.float32)
+    p[0, :8] = [0.0, -0.0, -1e-9, -1e-3, 255.99998, 256.0, -256.0, -255.99998]  # edge cases
+    q[0, :8] = p[0, :8][::-1]
+    ref = cv2.remap(atlas, p, q, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    fast = cv2.remap(_wrap_atlas(atlas), _atlas_coords(p), _atlas_coords(q), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+    exact = ((p >= 0) | (p <= -ATLAS_SIZE)) & ((q >= 0) | (q <= -ATLAS_SIZE))
+    assert exact.mean() > 0.5 and (~exact).sum() > 100
+    np.testing.assert_array_equal(fast[exact], ref[exact])
+    assert np.abs(fast[~exact] - ref[~exact]).max() < 1e-3  # unit-std noise; coordinate error <= 2**-17
+    red = _atlas_coords(p)
+    assert red.min() >= 0 and red.max() <= ATLAS_SIZE
+
+
+def test_texture_is_independent_of_the_block_size(monkeypatch):
+    """Blocked texture evaluation gives the same values as one pass over the region (left and right view
+    coordinate layouts)."""
+    import pseudostereo.data.synthetic as syn
+
+    rng = np.random.default_rng(2)
+    atlas_w = syn._wrap_atlas(_atlas(rng))
+    s = Surface(plane=(0.0, 0.0, 5.0), kind="background", bbox=(0, 200, 0, 50),
+                texture=_texture_params(rng, (100, 25), False))
+    y = np.arange(50, dtype=np.float32)[:, None]
+    for u in (np.arange(150, dtype=np.float32)[None] - 40.25,  # left view: one row for all rows
+              rng.uniform(-300, 300, size=(50, 150)).astype(np.float32)):  # right view: per pixel
+        for pattern in range(4):
+            s.texture["pattern"] = pattern
+            monkeypatch.setattr(syn, "_BLOCK", 10 ** 9)
+            whole = syn._texture(s, atlas_w, u, y)
+            monkeypatch.setattr(syn, "_BLOCK", 700)
+            blocked = syn._texture(s, atlas_w, u, y)
+            np.testing.assert_array_equal(whole, blocked)
+            assert whole.shape == (3, 50, 150) and np.isfinite(whole).all()
