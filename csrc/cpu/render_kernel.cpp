@@ -58,9 +58,11 @@ void horizontal_distance(const std::vector<int32_t>& holes, uint8_t* hd, int64_t
 // Fill levels of every pixel (0 landed, k filled in pass k, kUnfilled after F passes): the chessboard distance to
 // the nearest landed pixel, min over rows y' of max(|y - y'|, horizontal distance in row y'). Each row's hole
 // list is then sorted by level, so pass k visits exactly its pixels.
-void compute_levels(const uint8_t* hd, uint8_t* level, RowLists& holes, int64_t H, int64_t W, int F) {
+// Runs over the rows [r0, r1) (the caller parallelises over images).
+void compute_levels(const uint8_t* hd, uint8_t* level, RowLists& holes, int64_t H, int64_t W, int F, int64_t r0,
+                    int64_t r1) {
   const int64_t HW = H * W;
-  for_rows(static_cast<int64_t>(holes.size()), W, [&](int64_t r) {
+  for (int64_t r = r0; r < r1; ++r) {
     const int64_t b = r / H, y = r % H;
     const uint8_t* hplane = hd + b * HW;
     uint8_t* lrow = level + r * W;
@@ -76,7 +78,7 @@ void compute_levels(const uint8_t* hd, uint8_t* level, RowLists& holes, int64_t 
       lrow[x] = best <= F ? static_cast<uint8_t>(best) : kUnfilled;
     }
     std::stable_sort(list.begin(), list.end(), [&](int32_t u, int32_t v) { return lrow[u] < lrow[v]; });
-  });
+  }
 }
 
 // The pixels of row r filled in pass k: a sub-range of the row's hole list sorted by level.
@@ -164,28 +166,34 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cpu(const at::
       splat_rows<img_t, disp_t>(img_p, disp_p, out_p, rdisp_p, hole.data_ptr<bool>(), valid.data_ptr<bool>(),
                                 hd_p, holes, B, C, H, W, static_cast<float>(baseline), F);
       if (F == 0) return;
-      compute_levels(hd_p, lev_p, holes, H, W, F);
-      // Pass k: every level-k pixel takes the mean of its level-(k-1) neighbours, final since pass k-1.
-      for (int k = 1; k <= F; ++k) {
-        for_rows(B * H, W, [&](int64_t r) {
-          const int64_t b = r / H, y = r % H;
-          const std::vector<int32_t>& list = holes[r];
-          const auto range = level_range(list, lev_p + r * W, k);
-          for (size_t i = range.first; i < range.second; ++i) {
-            const int64_t x = list[i], p = y * W + x;
-            const uint32_t m = neighbours_below(lev_p + b * HW, H, W, y, x, k);
-            fill_mean<img_t, at::opmath_type<img_t>>(out_p + b * C * HW, C, HW, W, p, m);
-            fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp_p + b * HW, 1, HW, W, p, m);
+      // Hole filling, one image per task: the passes need the previous pass of the neighbouring rows, and
+      // images are independent, so this needs no barrier between passes.
+      at::parallel_for(0, B, 1, [&](int64_t b0, int64_t b1) {
+        for (int64_t b = b0; b < b1; ++b) {
+          compute_levels(hd_p, lev_p, holes, H, W, F, b * H, (b + 1) * H);
+          // Pass k: every level-k pixel takes the mean of its level-(k-1) neighbours, final since pass k-1.
+          for (int k = 1; k <= F; ++k) {
+            for (int64_t y = 0; y < H; ++y) {
+              const int64_t r = b * H + y;
+              const std::vector<int32_t>& list = holes[r];
+              const auto range = level_range(list, lev_p + r * W, k);
+              for (size_t i = range.first; i < range.second; ++i) {
+                const int64_t x = list[i], p = y * W + x;
+                const uint32_t m = neighbours_below(lev_p + b * HW, H, W, y, x, k);
+                fill_mean<img_t, at::opmath_type<img_t>>(out_p + b * C * HW, C, HW, W, p, m);
+                fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp_p + b * HW, 1, HW, W, p, m);
+              }
+            }
           }
-        });
-      }
-      // Still unfilled after the passes: the source pixel at the same location.
-      for_rows(B * H, W, [&](int64_t r) {
-        const int64_t b = r / H, y = r % H;
-        const std::vector<int32_t>& list = holes[r];
-        for (size_t i = level_range(list, lev_p + r * W, kUnfilled).first; i < list.size(); ++i) {
-          copy_pixel(out_p + b * C * HW, img_p + b * C * HW, C, HW, y * W + list[i]);
-          copy_pixel(rdisp_p + b * HW, disp_p + b * HW, 1, HW, y * W + list[i]);
+          // Still unfilled after the passes: the source pixel at the same location.
+          for (int64_t y = 0; y < H; ++y) {
+            const int64_t r = b * H + y;
+            const std::vector<int32_t>& list = holes[r];
+            for (size_t i = level_range(list, lev_p + r * W, kUnfilled).first; i < list.size(); ++i) {
+              copy_pixel(out_p + b * C * HW, img_p + b * C * HW, C, HW, y * W + list[i]);
+              copy_pixel(rdisp_p + b * HW, disp_p + b * HW, 1, HW, y * W + list[i]);
+            }
+          }
         }
       });
     });
@@ -224,12 +232,14 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cpu(const at::Tensor& grad_re
   uint8_t* ef_p = eflag.data_ptr<uint8_t>();
   const bool* hole_p = hole.data_ptr<bool>();
   RowLists holes(static_cast<size_t>(rows));
-  for_rows(rows, W, [&](int64_t r) {
-    for (int64_t x = 0; x < W; ++x)
-      if (hole_p[r * W + x]) holes[r].push_back(static_cast<int32_t>(x));
-    horizontal_distance(holes[r], hd_p + r * W, W, std::max(F, 0));
+  at::parallel_for(0, B, 1, [&](int64_t b0, int64_t b1) {
+    for (int64_t r = b0 * H; r < b1 * H; ++r) {
+      for (int64_t x = 0; x < W; ++x)
+        if (hole_p[r * W + x]) holes[r].push_back(static_cast<int32_t>(x));
+      horizontal_distance(holes[r], hd_p + r * W, W, F);
+    }
+    for (int64_t b = b0; b < b1; ++b) compute_levels(hd_p, lev_p, holes, H, W, F, b * H, (b + 1) * H);
   });
-  compute_levels(hd_p, lev_p, holes, H, W, F);
   const bool* valid_p = valid.data_ptr<bool>();
   const float bl = static_cast<float>(baseline);
 
@@ -248,36 +258,41 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cpu(const at::Tensor& grad_re
           const disp_t* gd_p = grad_d.data_ptr<disp_t>();
           img_acc* e_p = e_img.data_ptr<img_acc>();
           disp_acc* ed_p = e_disp.data_ptr<disp_acc>();
-          // Pass k in reverse: the pixels next to a level-k pixel gather its gradient.
-          for (int k = F; k >= 1; --k) {
-            at::parallel_for(0, rows, row_grain(W), [&](int64_t r0, int64_t r1) {
-              std::vector<int32_t> stamp(W, -1), cand;
-              for (int64_t r = r0; r < r1; ++r) {
-                const int64_t b = r / H, y = r % H;
-                cand.clear();
-                for (int64_t dy = -1; dy <= 1; ++dy) {
-                  if (y + dy < 0 || y + dy >= H) continue;
-                  const std::vector<int32_t>& list = holes[r + dy];
-                  const auto range = level_range(list, lev_p + (r + dy) * W, k);
-                  for (size_t i = range.first; i < range.second; ++i) {
-                    const int32_t x = list[i];
-                    for (int32_t xx = std::max<int32_t>(0, x - 1); xx <= std::min<int64_t>(W - 1, x + 1); ++xx)
-                      if (stamp[xx] != r) {
-                        stamp[xx] = static_cast<int32_t>(r);
-                        cand.push_back(xx);
-                      }
+          // Pass k in reverse: the pixels next to a level-k pixel gather its gradient. One image per task, as
+          // in the forward.
+          at::parallel_for(0, B, 1, [&](int64_t b0, int64_t b1) {
+            std::vector<int64_t> stamp(W, -1);
+            std::vector<int32_t> cand;
+            for (int64_t b = b0; b < b1; ++b) {
+              const uint8_t* lev = lev_p + b * HW;
+              for (int k = F; k >= 1; --k) {
+                for (int64_t y = 0; y < H; ++y) {
+                  const int64_t r = b * H + y;
+                  const int64_t token = r * (F + 1) + k;  // unique per (row, pass)
+                  cand.clear();
+                  for (int64_t dy = -1; dy <= 1; ++dy) {
+                    if (y + dy < 0 || y + dy >= H) continue;
+                    const std::vector<int32_t>& list = holes[r + dy];
+                    const auto range = level_range(list, lev_p + (r + dy) * W, k);
+                    for (size_t i = range.first; i < range.second; ++i) {
+                      const int32_t x = list[i];
+                      for (int32_t xx = std::max<int32_t>(0, x - 1); xx <= std::min<int64_t>(W - 1, x + 1); ++xx)
+                        if (stamp[xx] != token) {
+                          stamp[xx] = token;
+                          cand.push_back(xx);
+                        }
+                    }
+                  }
+                  for (const int32_t x : cand) {
+                    fill_backward_pixel<img_t, img_acc>(g_p + b * C * HW, e_p + b * C * HW, C, HW, lev,
+                                                        ef_p + b * HW, H, W, y, x, k);
+                    fill_backward_pixel<disp_t, disp_acc>(gd_p + b * HW, ed_p + b * HW, 1, HW, lev, ef_p + b * HW,
+                                                          H, W, y, x, k);
                   }
                 }
-                const uint8_t* lev = lev_p + b * HW;
-                for (const int32_t x : cand) {
-                  fill_backward_pixel<img_t, img_acc>(g_p + b * C * HW, e_p + b * C * HW, C, HW, lev, ef_p + b * HW,
-                                                      H, W, y, x, k);
-                  fill_backward_pixel<disp_t, disp_acc>(gd_p + b * HW, ed_p + b * HW, 1, HW, lev, ef_p + b * HW, H,
-                                                        W, y, x, k);
-                }
               }
-            });
-          }
+            }
+          });
           const disp_t* disp_p = disparity.data_ptr<disp_t>();
           img_t* gi_p = gimg.data_ptr<img_t>();
           disp_t* gdo_p = gdisp.data_ptr<disp_t>();
