@@ -12,7 +12,10 @@ reported separately as ``first_batch_s``). Rows:
 * ``synthetic``: ``SyntheticStereo`` scenes generated at ``--size`` (default 256 x 512), every GT map;
 * ``synthetic_train``: scenes at 256 x 640 through ``TrainPipeline`` (the wide crop needs 640 columns).
 
-The machine is shared; the load average at the start is printed beside the table.
+Also the single-core cost of one synthetic scene (``--scene-timing`` scenes generated in this process with one
+thread; median and quartiles of CPU time and wall time per scene), the number that decides how many workers
+generation needs and that depends least on other jobs of a shared machine. The machine is shared; the load
+average at the start (and around the per-scene timing) is printed beside the tables.
 
 Usage:
     python benchmarks/bench_data.py --kitti-root ../shared/data/kitti2015 --json bench_data.json
@@ -91,11 +94,12 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--size", type=int, nargs=2, default=(256, 512), metavar=("H", "W"))
     p.add_argument("--occ-scenes", type=int, default=60, help="synthetic scenes for the occlusion comparison")
+    p.add_argument("--scene-timing", type=int, default=100, help="synthetic scenes for the single-core timing")
     p.add_argument("--quick", action="store_true", help="small sizes and counts (smoke test)")
     p.add_argument("--json", default=None, help="write the results here")
     args = p.parse_args(argv)
     if args.quick:
-        args.samples, args.batch, args.workers, args.occ_scenes = 8, 4, [0, 1], 4
+        args.samples, args.batch, args.workers, args.occ_scenes, args.scene_timing = 8, 4, [0, 1], 4, 4
     warnings.filterwarnings("ignore", message=".*reference.*")  # the render fallback warning, if any
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
@@ -140,6 +144,27 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"| {r['data']:48s} | {r['workers']:7d} | {r['samples_per_s']:9.1f} | {r['first_batch_s']:13.2f} |")
 
+    # single-core cost of one scene (this process runs with one torch / OpenCV thread)
+    cfg_t = SyntheticConfig(size=size)
+    generate_sample(0, 0, cfg_t)  # warm-up
+    load0 = os.getloadavg()
+    cpu, wall = [], []
+    for i in range(args.scene_timing):
+        c, t = time.process_time(), time.perf_counter()
+        generate_sample(0, i, cfg_t)
+        cpu.append(1000 * (time.process_time() - c))
+        wall.append(1000 * (time.perf_counter() - t))
+    load1 = os.getloadavg()
+    q = lambda v: [round(float(x), 2) for x in np.percentile(v, [25, 50, 75])]  # noqa: E731
+    scene_timing = {"size": list(size), "scenes": args.scene_timing, "cpu_ms_q25_median_q75": q(cpu),
+                    "wall_ms_q25_median_q75": q(wall), "load_avg_before": [round(x, 2) for x in load0],
+                    "load_avg_after": [round(x, 2) for x in load1]}
+    print(f"\n# one synthetic scene {size[0]}x{size[1]} (both views, all GT, camera effects), one thread, "
+          f"{args.scene_timing} scenes: CPU ms per scene median {scene_timing['cpu_ms_q25_median_q75'][1]} "
+          f"(quartiles {scene_timing['cpu_ms_q25_median_q75'][0]}-{scene_timing['cpu_ms_q25_median_q75'][2]}), "
+          f"wall ms median {scene_timing['wall_ms_q25_median_q75'][1]}; load avg {scene_timing['load_avg_before']} "
+          f"-> {scene_timing['load_avg_after']}")
+
     # render-based occlusion estimate vs exact occlusion (ideal cameras: the estimate uses GT disparity only)
     cfg = SyntheticConfig(size=size, camera=False)
     occ = [occlusion_disagreement(generate_sample(0, i, cfg)) for i in range(args.occ_scenes)]
@@ -159,7 +184,7 @@ def main(argv=None) -> int:
     print(f"collisions: median {100 * med_false:.1f} % of the render-occluded pixels; occluders outside the left "
           f"image: median {100 * med_miss:.1f} % of the exactly occluded pixels")
     if args.json:
-        Path(args.json).write_text(json.dumps({"env": env, "throughput": rows, "occlusion": summary,
+        Path(args.json).write_text(json.dumps({"env": env, "throughput": rows, "scene_timing": scene_timing, "occlusion": summary,
                                                "occlusion_per_scene": occ}, indent=2) + "\n")
         print(f"wrote {args.json}")
     return 0

@@ -185,8 +185,8 @@ class Scene:
 def _atlas(rng: np.random.Generator) -> np.ndarray:
     """Periodic value-noise atlas, one channel per cell size of ATLAS_CELLS (bicubic, wraps seamlessly)."""
     p = ATLAS_SIZE
-    chans = []
-    for cell in ATLAS_CELLS:
+    res = np.empty((p, p, len(ATLAS_CELLS)), dtype=np.float32)
+    for i, cell in enumerate(ATLAS_CELLS):
         g = max(2, int(round(p / cell)))
         grid = rng.standard_normal((g, g), dtype=np.float32)
         pad = 3
@@ -195,9 +195,10 @@ def _atlas(rng: np.random.Generator) -> np.ndarray:
         out = cv2.resize(big, (int(round((g + 2 * pad) * s)),) * 2, interpolation=cv2.INTER_CUBIC)
         o = int(round(pad * s))
         ch = out[o:o + p, o:o + p]
-        ch = (ch - ch.mean()) / (ch.std() + 1e-6)
-        chans.append(ch)
-    return np.ascontiguousarray(np.stack(chans, axis=-1), dtype=np.float32)
+        dst = res[..., i]  # normalised straight into the atlas (no per-channel temporaries, no stack)
+        np.subtract(ch, ch.mean(), out=dst)
+        dst /= ch.std() + 1e-6
+    return res
 
 
 def _texture_params(rng: np.random.Generator, center: tuple[float, float], weak: bool) -> dict:
