@@ -447,10 +447,14 @@ def _visible_in_other(scene: Scene, view: str, disp: np.ndarray, win: np.ndarray
             u = xo
         cand = dk > dv
         cand &= band
-        if not cand.any():
+        rows = np.flatnonzero(cand.any(axis=1))
+        if rows.size == 0:
             continue
-        cand &= s.covers(u, Y)
-        occluded[r0:r1, c0:c1] |= cand
+        cols = np.flatnonzero(cand.any(axis=0))
+        ra, rb, ca, cb = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1  # the candidates' box
+        cand = cand[ra:rb, ca:cb]
+        cand &= s.covers(u[ra:rb, ca:cb], Y[ra:rb])
+        occluded[r0 + ra:r0 + rb, c0 + ca:c0 + cb] |= cand
     return inside & ~occluded
 
 
