@@ -12,19 +12,19 @@ data:
   workers: 1
 framework:
   preset: g
-  real_pairs_steps: 200           # the authors' 500 of a long run; here a quarter of the run
+  real_pairs_steps: 200           # the authors' 500 of a long run; here over a quarter of the run
 loss:
   smooth_ramp_steps: 400
   smooth_end: 0.1
 optim:
-  lr: 1.0e-3                      # a 0.4 M-parameter model from scratch in 800 steps
+  lr: 1.0e-3                      # a 0.4 M-parameter model from scratch in 700 steps
   min_lr: 1.0e-4
 train:
-  steps: 800
+  steps: 700
   batch_size: 8
   log_every: 50
   image_every: 200
-  ckpt_every: 400
+  ckpt_every: 350
   threads: 1                      # one compute thread + one data worker on a 2-core machine
 eval:
   dataset: synthetic

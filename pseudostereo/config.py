@@ -182,7 +182,7 @@ def embedded_default() -> Config:
     c.optim = OptimConfig(lr=1e-3, min_lr=1e-4)
     # one compute thread + one data worker = the two cores of a small machine; two OpenMP threads on a
     # loaded machine wait for each other at every op (measured: 20x slower with other jobs running)
-    c.train = TrainConfig(steps=800, batch_size=8, device="auto", log_every=50, image_every=200, ckpt_every=400,
+    c.train = TrainConfig(steps=700, batch_size=8, device="auto", log_every=50, image_every=200, ckpt_every=350,
                           threads=1)
     c.eval = EvalConfig(dataset="synthetic", kwargs={"n": 16, "seed": 1_000_003, "size": [64, 128]}, before_after=True)
     return c
