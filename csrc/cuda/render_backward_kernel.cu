@@ -1,0 +1,138 @@
+// CUDA kernels of pseudostereo::render_backward (deterministic, gathers only; see render_kernel.cu for the
+// forward and render_common.h for the per-pixel code):
+//   1. level_kernel: levels from the hole mask (chessboard distance, capped), the forward's levels exactly;
+//      it also clears the flags of written extra-gradients.
+//   2. fill_backward_kernel (k = F..1): transposed hole filling into an fp32/fp64 scratch buffer.
+//   3. gather_backward_kernel: each winning source pixel gathers the gradient of its target.
+#include <ATen/ATen.h>
+#include <ATen/Dispatch.h>
+#include <ATen/OpMathType.h>
+#include <c10/cuda/CUDAException.h>
+#include <c10/cuda/CUDAGuard.h>
+#include <c10/cuda/CUDAStream.h>
+#include <torch/library.h>
+
+#include <tuple>
+
+#include "cuda/launch.cuh"
+#include "render_checks.h"
+#include "render_common.h"
+
+namespace pseudostereo {
+namespace {
+
+// Levels from the hole mask; also clears the flags of written extra-gradients (saves a memset launch).
+__global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ level, uint8_t* __restrict__ eflag,
+                             int64_t N, int64_t H, int64_t W, int F) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+    level[i] = fill_level(hole + b * HW, H, W, y, x, F);
+    eflag[i] = 0;
+  }
+}
+
+template <typename img_t, typename disp_t>
+__global__ void fill_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                                     at::opmath_type<img_t>* extra, at::opmath_type<disp_t>* extra_d,
+                                     const uint8_t* __restrict__ level, uint8_t* eflag, int64_t N, int64_t C,
+                                     int64_t H, int64_t W, int k) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    const int64_t b = i / HW, p = i - b * HW;
+    const uint8_t* lev = level + b * HW;
+    if (lev[p] != k - 1) continue;
+    const int64_t y = p / W, x = p - y * W;
+    fill_backward_pixel<img_t, at::opmath_type<img_t>>(grad + b * C * HW, extra + b * C * HW, C, HW, lev,
+                                                       eflag + b * HW, H, W, y, x, k);
+    fill_backward_pixel<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, extra_d + b * HW, 1, HW, lev,
+                                                         eflag + b * HW, H, W, y, x, k);
+  }
+}
+
+template <typename img_t, typename disp_t>
+__global__ void gather_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                                       const at::opmath_type<img_t>* extra, const at::opmath_type<disp_t>* extra_d,
+                                       const disp_t* __restrict__ disp, const bool* __restrict__ valid,
+                                       const uint8_t* __restrict__ level, const uint8_t* __restrict__ eflag,
+                                       img_t* __restrict__ gimg,
+                                       disp_t* __restrict__ gdisp, int64_t N, int64_t C, int64_t H, int64_t W,
+                                       float baseline, int F) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+    const int64_t t = valid[i] ? target_column(x, baseline, static_cast<float>(disp[i]), W) : -1;
+    const uint8_t* lev = level + b * HW;
+    const uint8_t* ef = eflag + b * HW;
+    gather_backward_pixel<img_t, at::opmath_type<img_t>>(grad + b * C * HW, extra + b * C * HW, gimg + b * C * HW,
+                                                         C, HW, lev, ef, W, y, x, t, F);
+    gather_backward_pixel<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, extra_d + b * HW, gdisp + b * HW, 1,
+                                                           HW, lev, ef, W, y, x, t, F);
+  }
+}
+
+std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_rendered_in,
+                                                        const at::Tensor& grad_rdisp_in,
+                                                        const at::Tensor& disparity_in, const at::Tensor& hole_in,
+                                                        const at::Tensor& valid_in, double baseline,
+                                                        int64_t fill_iters) {
+  check_render_backward_inputs(grad_rendered_in, grad_rdisp_in, disparity_in, hole_in, valid_in, fill_iters);
+  const c10::cuda::CUDAGuard guard(disparity_in.device());
+  const at::Tensor grad = grad_rendered_in.contiguous();
+  const at::Tensor grad_d = grad_rdisp_in.contiguous();
+  const at::Tensor disparity = disparity_in.contiguous();
+  const at::Tensor hole = hole_in.contiguous();
+  const at::Tensor valid = valid_in.contiguous();
+  const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
+  at::Tensor gimg = at::empty({B, C, H, W}, grad.options());
+  at::Tensor gdisp = at::empty({B, 1, H, W}, grad_d.options());
+  const int64_t N = B * H * W;
+  if (N == 0) return {gimg, gdisp};
+  const int F = effective_fill_iters(fill_iters, H, W);
+  cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
+  at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  at::Tensor eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(),
+                                                        eflag.data_ptr<uint8_t>(), N, H, W, F);
+  C10_CUDA_KERNEL_LAUNCH_CHECK();
+
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "render_backward_cuda_image", [&] {
+    using img_t = scalar_t;
+    using img_acc = at::opmath_type<img_t>;
+    AT_DISPATCH_FLOATING_TYPES_AND2(
+        at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_backward_cuda_disp", [&] {
+          using disp_t = scalar_t;
+          using disp_acc = at::opmath_type<disp_t>;
+          TORCH_CHECK(grad_d.scalar_type() == disparity.scalar_type(),
+                      "grad_rendered_disparity must have the disparity's dtype ", disparity.scalar_type());
+          // Only entries that a pass writes are ever read, so the scratch needs no initialisation.
+          at::Tensor e_img;
+          at::Tensor e_disp;
+          if (F > 0) {
+            e_img = at::empty({B, C, H, W}, grad.options().dtype(c10::CppTypeToScalarType<img_acc>::value));
+            e_disp = at::empty({B, 1, H, W}, grad.options().dtype(c10::CppTypeToScalarType<disp_acc>::value));
+          }
+          img_acc* e_p = F > 0 ? e_img.data_ptr<img_acc>() : nullptr;
+          disp_acc* ed_p = F > 0 ? e_disp.data_ptr<disp_acc>() : nullptr;
+          for (int k = F; k >= 1; --k) {
+            fill_backward_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
+                grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(),
+                eflag.data_ptr<uint8_t>(), N, C, H, W, k);
+            C10_CUDA_KERNEL_LAUNCH_CHECK();
+          }
+          gather_backward_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
+              grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, disparity.data_ptr<disp_t>(),
+              valid.data_ptr<bool>(), level.data_ptr<uint8_t>(), eflag.data_ptr<uint8_t>(), gimg.data_ptr<img_t>(),
+              gdisp.data_ptr<disp_t>(),
+              N, C, H, W, static_cast<float>(baseline), F);
+          C10_CUDA_KERNEL_LAUNCH_CHECK();
+        });
+  });
+  return {gimg, gdisp};
+}
+
+}  // namespace
+
+TORCH_LIBRARY_IMPL(pseudostereo, CUDA, m) { m.impl("render_backward", &render_backward_cuda); }
+
+}  // namespace pseudostereo
