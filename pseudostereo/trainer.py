@@ -285,14 +285,20 @@ def evaluate(model: torch.nn.Module, cfg: Config, device: torch.device) -> dict 
 
 
 def summarize_eval(res: dict | None) -> dict:
-    """Flat {EPE, D1, EPE-occ, flank-ratio} of an evaluation result (NaN where absent)."""
+    """Flat {EPE, D1, EPE-occ, flank-ratio} of an evaluation result (NaN where absent).
+
+    Protocols name their metrics the way their benchmark does: KITTI 2015 reports ``D1-all``, KITTI 2012
+    ``Avg-All`` for the EPE and no D1 at all (its outlier rate is absolute, ``Out-All@3px``), so those are
+    read under their own names and a metric the protocol does not define stays NaN.
+    """
     if not res:
         return {}
     g = res["groups"]
     nan = float("nan")
+    everything = g.get("All", {})
     return {
-        "EPE": g.get("All", {}).get("EPE", nan),
-        "D1": g.get("All", {}).get("D1", nan),
+        "EPE": everything.get("EPE", everything.get("Avg-All", nan)),
+        "D1": everything.get("D1", everything.get("D1-all", nan)),
         "EPE-occ": g.get("Occ", {}).get("EPE", nan),
         "flank-ratio": g.get("Flanks", {}).get("EPE-ratio", nan),
     }

@@ -309,3 +309,15 @@ def test_bench_train_step_runs_on_cpu(tmp_path):
     assert set(res["median_s"]) >= {"a", "g", "g_L", "g_R", "gen", "render_mask"}
     assert set(res["checks"]) == {"t(g) <= 1.1 * (t(a) + t(gen))", "render+mask <= 2 % of t(g)"}
     assert res["env"]["torch"] == torch.__version__
+
+
+def test_summarize_eval_reads_each_protocols_names():
+    from pseudostereo.trainer import summarize_eval
+
+    kitti15 = summarize_eval({"groups": {"All": {"D1-all": 3.5, "EPE": 1.25}, "Noc": {"D1-all": 3.0}}})
+    assert kitti15["D1"] == 3.5 and kitti15["EPE"] == 1.25
+    kitti12 = summarize_eval({"groups": {"All": {"Avg-All": 0.9, "Out-All@3px": 4.1}}})
+    assert kitti12["EPE"] == 0.9 and kitti12["D1"] != kitti12["D1"]  # KITTI 2012 defines no D1: NaN
+    synthetic = summarize_eval({"groups": {"All": {"EPE": 2.0, "D1": 10.0}, "Occ": {"EPE": 4.0},
+                                           "Flanks": {"EPE-ratio": 1.5}}})
+    assert synthetic == {"EPE": 2.0, "D1": 10.0, "EPE-occ": 4.0, "flank-ratio": 1.5}
