@@ -4,6 +4,7 @@
 #include <ATen/ATen.h>
 
 #include <cmath>
+#include <tuple>
 
 #include "render_common.h"
 
@@ -59,6 +60,16 @@ inline void check_render_backward_inputs(const at::Tensor& grad_rendered, const 
   TORCH_CHECK(fill_iters >= 0, "fill_iters must be >= 0, got ", fill_iters);
   for (const at::Tensor* t : {&grad_rendered, &grad_rdisp, &hole, &valid})
     TORCH_CHECK(t->device() == disparity.device(), "all render_backward inputs must be on ", disparity.device());
+}
+
+// The four outputs of render for contiguous inputs: rendered (image dtype), rendered_disparity (disparity
+// dtype), hole and valid (bool), all [B, *, H, W] on the inputs' device, uninitialised.
+inline std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> empty_render_outputs(const at::Tensor& image,
+                                                                                      const at::Tensor& disparity) {
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  return {at::empty({B, C, H, W}, image.options()), at::empty({B, 1, H, W}, disparity.options()),
+          at::empty({B, 1, H, W}, image.options().dtype(at::kBool)),
+          at::empty({B, 1, H, W}, image.options().dtype(at::kBool))};
 }
 
 }  // namespace pseudostereo
