@@ -124,10 +124,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   const at::Tensor image = image_in.contiguous();
   const at::Tensor disparity = disparity_in.contiguous();
   const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
-  at::Tensor out = at::empty({B, C, H, W}, image.options());
-  at::Tensor rdisp = at::empty({B, 1, H, W}, disparity.options());
-  at::Tensor hole = at::empty({B, 1, H, W}, image.options().dtype(at::kBool));
-  at::Tensor valid = at::empty({B, 1, H, W}, image.options().dtype(at::kBool));
+  at::Tensor out, rdisp, hole, valid;
+  std::tie(out, rdisp, hole, valid) = empty_render_outputs(image, disparity);
   const int64_t N = B * H * W;
   if (N == 0) return {out, rdisp, hole, valid};
   const int F = effective_fill_iters(fill_iters, H, W);
