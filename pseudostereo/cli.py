@@ -24,7 +24,9 @@ class CLIError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="pseudostereo", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="pseudostereo", description="Self-supervised stereo matching with pseudo-stereo inputs: one sub-command per task."
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).add_parser(sub)
