@@ -62,6 +62,7 @@ void horizontal_distance(const std::vector<int32_t>& holes, uint8_t* hd, int64_t
 void compute_levels(const uint8_t* hd, uint8_t* level, RowLists& holes, int64_t H, int64_t W, int F, int64_t r0,
                     int64_t r1) {
   const int64_t HW = H * W;
+  std::vector<int32_t> count(F + 3), sorted;  // counting sort by level: 1..F, then kUnfilled (bucket F+1)
   for (int64_t r = r0; r < r1; ++r) {
     const int64_t b = r / H, y = r % H;
     const uint8_t* hplane = hd + b * HW;
@@ -77,7 +78,14 @@ void compute_levels(const uint8_t* hd, uint8_t* level, RowLists& holes, int64_t 
       }
       lrow[x] = best <= F ? static_cast<uint8_t>(best) : kUnfilled;
     }
-    std::stable_sort(list.begin(), list.end(), [&](int32_t u, int32_t v) { return lrow[u] < lrow[v]; });
+    // stable counting sort of the row's holes by level (x order kept within a level)
+    const auto bucket = [&](int32_t x) { return lrow[x] == kUnfilled ? F + 1 : static_cast<int>(lrow[x]); };
+    std::fill(count.begin(), count.end(), 0);
+    for (const int32_t x : list) ++count[bucket(x) + 1];
+    for (size_t i = 1; i < count.size(); ++i) count[i] += count[i - 1];
+    sorted.resize(list.size());
+    for (const int32_t x : list) sorted[count[bucket(x)]++] = x;
+    list.swap(sorted);
   }
 }
 
