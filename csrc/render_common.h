@@ -117,9 +117,10 @@ PS_UNROLL
   return n;
 }
 
-// Loads of the level map. The forward passes update it in place while neighbours read it: a byte written in
-// the same pass reads as kUnfilled or k, never below k, so the result is the same either way; the loads and
-// stores of those bytes are relaxed atomics (CPU) or volatile (CUDA) to say so.
+// Loads of the level map. The CUDA forward passes update it in place while neighbours read it: a byte written
+// in the same pass reads as kUnfilled or k, never below k, so the result is the same either way; those loads
+// and stores are volatile (CUDA) or relaxed atomics (host code) to say so. The CPU kernel computes the whole
+// map before the passes, so there it is only read.
 struct LevelLoad {
   PS_HD uint8_t operator()(const uint8_t* p) const {
 #if defined(__CUDA_ARCH__)

@@ -2,10 +2,11 @@
 //
 // Rows are independent in the splat (a pixel only moves along its own row), so each thread takes a block of
 // rows and keeps that row's z-buffer (W uint64 keys) in a private buffer: no atomics, no locks. The splat
-// also lists each row's holes; the hole-filling passes then visit only those pixels, updating the level map
-// in place (see LevelLoad in render_common.h for why that is race-free in effect). The backward recomputes
-// the levels the same way and runs the transposed passes as gathers over the pixels next to filled holes,
-// so it is deterministic.
+// also lists each row's holes and their distances to the row's landed pixels; the fill level of every hole (its
+// chessboard distance to a landed pixel) then follows from the neighbouring rows' distances, each row's holes
+// are sorted by level, and pass k visits exactly the level-k pixels, one image per task. The backward
+// recomputes the levels the same way and runs the transposed passes as gathers over the pixels next to
+// filled holes, so it is deterministic.
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <ATen/OpMathType.h>
