@@ -46,6 +46,12 @@ def extensions():
     use_cuda = _want_cuda()
     sources = [os.path.join("csrc", "render.cpp")] + sorted(glob.glob(os.path.join("csrc", "cpu", "*.cpp")))
     cxx = ["-O3", "-ffp-contract=off"]
+    link = []
+    if torch.__config__.parallel_info().find("parallel backend: OpenMP") >= 0 and sys.platform.startswith("linux"):
+        # at::parallel_for is an OpenMP pragma inlined from ATen's headers: without -fopenmp the CPU kernel runs
+        # on one thread. libgomp.so.1 then resolves to the copy torch has already loaded.
+        cxx.append("-fopenmp")
+        link.append("-fopenmp")
     define_macros = [("Py_LIMITED_API", "0x030A0000")]
     extra = {"cxx": cxx}
     ext_cls = cpp_extension.CppExtension
@@ -64,6 +70,7 @@ def extensions():
             sources,
             include_dirs=[os.path.join(HERE, "csrc")],
             extra_compile_args=extra,
+            extra_link_args=link,
             define_macros=define_macros,
             py_limited_api=True,
         )

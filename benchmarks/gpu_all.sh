@@ -1,33 +1,55 @@
 #!/usr/bin/env bash
-# Everything that needs the GPU, in at most two device calls of under 10 minutes each; every step is time-boxed
-# and logged under $OUT so a call cut short keeps what it measured.
-#   OUT=dir bash benchmarks/gpu_all.sh render   # build, CUDA tests, bench_render, memcheck, racecheck
-#   OUT=dir bash benchmarks/gpu_all.sh models   # build if needed, bench_models, 200-step NaN check, bench_train_step
-#   OUT=dir bash benchmarks/gpu_all.sh all      # both (longer than one device call allows)
+# Everything that needs the GPU, in one or two device calls; every step is time-boxed and logged (packed into $OUT/gpu_logs.tgz) so
+# a call cut short keeps what it measured. Steps run in order of priority while time is left before BUDGET_S
+# (seconds from the start, default 570): a step gets at most its own limit and never more than what is left.
+#   OUT=dir bash benchmarks/gpu_all.sh          # all steps: build, CUDA tests, bench_render, memcheck,
+#                                                #   racecheck, bench_models, 200-step NaN check, bench_train_step
+#   OUT=dir bash benchmarks/gpu_all.sh render   # the render steps only
+#   OUT=dir bash benchmarks/gpu_all.sh models   # the model and training steps only (builds if needed)
 set -uo pipefail
 PHASE=${1:-all}
+# The device tool returns at most 8 files from $OUT: the logs are written to $LOGS and packed into
+# $OUT/gpu_logs.tgz after every step.
 OUT=${OUT:-gpu-out}; mkdir -p "$OUT"
+LOGS=$(mktemp -d); pack() { tar czf "$OUT/gpu_logs.tgz" -C "$LOGS" .; }
 export PYTHONUNBUFFERED=1
+t0=$(date +%s); BUDGET_S=${BUDGET_S:-570}
+# step NAME LIMIT_S COMMAND...: runs COMMAND with the smaller of LIMIT_S and the time left, logs to $LOGS/NAME.txt
+step() {
+  local name=$1 limit=$2; shift 2
+  local left=$(( BUDGET_S - ($(date +%s) - t0) ))
+  (( left < limit )) && limit=$left
+  if (( limit < 15 )); then echo "== $name: skipped (no time left)"; return; fi
+  echo "== $name (limit ${limit} s)"
+  timeout "$limit" "$@" > "$LOGS/$name.txt" 2>&1; local rc=$?
+  echo "   rc=$rc after $(( $(date +%s) - t0 )) s"; pack
+}
 { nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv
-  python -c "import torch; print('torch', torch.__version__, 'cuda', torch.version.cuda)"; } | tee "$OUT/gpu.txt"
-t0=$(date +%s)
+  python -c "import torch; print('torch', torch.__version__, 'cuda', torch.version.cuda)"; } | tee "$LOGS/gpu.txt"
 if python -c "import pseudostereo.ops as o, sys; sys.exit(0 if o.extension_has_cuda() else 1)" 2>/dev/null; then
   echo "build: extension with CUDA already built"
 else
-  TORCH_CUDA_ARCH_LIST=9.0 MAX_JOBS=16 PSEUDOSTEREO_FORCE_CUDA=1 python setup.py build_ext --inplace > "$OUT/build.log" 2>&1 \
-    || { tr '\r' '\n' < "$OUT/build.log" | grep -a -A3 error | head -30; exit 1; }
+  TORCH_CUDA_ARCH_LIST=9.0 MAX_JOBS=16 PSEUDOSTEREO_FORCE_CUDA=1 python setup.py build_ext --inplace > "$LOGS/build.log" 2>&1 \
+    || { tr '\r' '\n' < "$LOGS/build.log" | grep -a -A3 error | head -30; pack; exit 1; }
   echo "build: $(( $(date +%s) - t0 )) s"
 fi
 if [[ $PHASE == render || $PHASE == all ]]; then
-  timeout 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k "cuda" --tb=short > "$OUT/pytest_render.txt" 2>&1
-  echo "pytest rc=$?"; grep -a -E "FAILED|ERROR" "$OUT/pytest_render.txt" | head -12; tail -1 "$OUT/pytest_render.txt"
-  timeout 100 python benchmarks/bench_render.py --device cuda --json "$OUT/bench_render_cuda.json" 2>&1 | tee "$OUT/bench_render_cuda.txt" | tail -12
-  timeout 100 compute-sanitizer --tool memcheck --error-exitcode 3 python benchmarks/sanitize_render.py > "$OUT/memcheck.txt" 2>&1; echo "memcheck rc=$?"; tail -2 "$OUT/memcheck.txt"
-  timeout 100 compute-sanitizer --tool racecheck --error-exitcode 3 python benchmarks/sanitize_render.py > "$OUT/racecheck.txt" 2>&1; echo "racecheck rc=$?"; tail -2 "$OUT/racecheck.txt"
+  step pytest_render 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
+  grep -a -E "FAILED|ERROR" "$LOGS/pytest_render.txt" | head -12; tail -1 "$LOGS/pytest_render.txt"
+  step bench_render_cuda 100 python benchmarks/bench_render.py --device cuda --json "$LOGS/bench_render_cuda.json"
+  tail -12 "$LOGS/bench_render_cuda.txt"
+  step memcheck 90 compute-sanitizer --tool memcheck --error-exitcode 3 python benchmarks/sanitize_render.py
+  tail -2 "$LOGS/memcheck.txt"
+  step racecheck 80 compute-sanitizer --tool racecheck --error-exitcode 3 python benchmarks/sanitize_render.py
+  tail -2 "$LOGS/racecheck.txt"
 fi
 if [[ $PHASE == models || $PHASE == all ]]; then
-  timeout 150 python benchmarks/bench_models.py --device cuda --json "$OUT/bench_models.json" 2>&1 | tee "$OUT/bench_models.txt" | tail -18
-  timeout 90 python benchmarks/bench_models.py --device cuda --nan-only --nan-steps 200 --json "$OUT/bench_nan.json" 2>&1 | tee "$OUT/bench_nan.txt" | tail -4
-  timeout 100 python benchmarks/bench_train_step.py --device cuda --model psmnet --batch 8 --size 256 512 --json "$OUT/bench_train_step.json" 2>&1 | tee "$OUT/bench_train_step.txt" | tail -14
+  step bench_models 150 python benchmarks/bench_models.py --device cuda --warmup 1 --iters 5 --json "$LOGS/bench_models.json"
+  tail -18 "$LOGS/bench_models.txt"
+  step bench_nan 90 python benchmarks/bench_models.py --device cuda --nan-only --nan-steps 200 --json "$LOGS/bench_nan.json"
+  tail -4 "$LOGS/bench_nan.txt"
+  step bench_train_step 100 python benchmarks/bench_train_step.py --device cuda --model psmnet --batch 8 --size 256 512 \
+    --iters 10 --warmup 3 --json "$LOGS/bench_train_step.json"
+  tail -14 "$LOGS/bench_train_step.txt"
 fi
-echo "total: $(( $(date +%s) - t0 )) s"
+pack; echo "total: $(( $(date +%s) - t0 )) s"
