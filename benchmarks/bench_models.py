@@ -23,6 +23,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import platform
 import statistics
@@ -123,7 +124,9 @@ def saved_activation_bytes(model, left, right, device, precision) -> int:
         st = t.untyped_storage()
         if st.data_ptr() not in params:
             seen[st.data_ptr()] = st.nbytes()
-        return t
+        # not t itself: a saved output that holds its own grad_fn makes a cycle through C++ that the garbage
+        # collector cannot see, and the whole graph (activations and weights) then outlives the model
+        return t.detach()
 
     with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t), autocast_ctx(device, precision):
         preds = model(left, right)
@@ -185,6 +188,10 @@ def bench_one(name, kwargs, args, device, precision):
         row["status"] = f"OOM: {str(exc).splitlines()[0][:120]}"
     finally:
         del model, left, right
+        # the traceback of an OOM holds the frames of the failed pass and their activations in reference
+        # cycles: collect them now, or every later model inherits that memory (seen on the H100: one OOM made
+        # all the following models OOM)
+        gc.collect()
         if device.type == "cuda":
             torch.cuda.empty_cache()
     return row

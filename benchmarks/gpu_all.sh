@@ -38,6 +38,8 @@ if [[ $PHASE == render || $PHASE == all ]]; then
   grep -a -E "FAILED|ERROR" "$LOGS/pytest_render.txt" | head -12; tail -1 "$LOGS/pytest_render.txt"
   step bench_render_cuda 100 python benchmarks/bench_render.py --device cuda --json "$LOGS/bench_render_cuda.json"
   tail -12 "$LOGS/bench_render_cuda.txt"
+  step profile_render 60 python benchmarks/profile_render.py
+  cat "$LOGS/profile_render.txt"
   step memcheck 90 compute-sanitizer --tool memcheck --error-exitcode 3 python benchmarks/sanitize_render.py
   tail -2 "$LOGS/memcheck.txt"
   step racecheck 80 compute-sanitizer --tool racecheck --error-exitcode 3 python benchmarks/sanitize_render.py

@@ -47,11 +47,14 @@ class RenderOutput(NamedTuple):
     valid: torch.Tensor
 
 
+# Read once at import: the kernels are registered when _C loads and never change, and a module constant keeps
+# the wrapper traceable by torch.compile (dynamo breaks the graph on the dispatcher query itself).
+_HAS_CUDA_KERNEL = HAS_EXTENSION and torch._C._dispatch_has_kernel_for_dispatch_key("pseudostereo::render", "CUDA")
+
+
 def extension_has_cuda() -> bool:
     """True when the compiled extension carries the CUDA kernel."""
-    return HAS_EXTENSION and torch._C._dispatch_has_kernel_for_dispatch_key(
-        "pseudostereo::render", "CUDA"
-    )
+    return _HAS_CUDA_KERNEL
 
 
 if HAS_EXTENSION:
@@ -116,7 +119,7 @@ def render(
     if HAS_EXTENSION:
         if image.device.type not in ("cpu", "cuda"):
             raise ValueError(f"image is on {image.device}; the render op supports cpu and cuda tensors")
-        if image.device.type == "cuda" and not extension_has_cuda():
+        if image.device.type == "cuda" and not _HAS_CUDA_KERNEL:
             raise RuntimeError(
                 "image is a CUDA tensor but pseudostereo._C was built without its CUDA kernel; rebuild where "
                 "nvcc is found (see README), or use pseudostereo.reference.render"

@@ -1,0 +1,63 @@
+"""Where the CUDA render op spends its time: every kernel of one forward and one backward, from torch.profiler.
+
+    python benchmarks/profile_render.py [--shape 8 3 256 512] [--fill-iters 4]
+
+Prints one table per pass (kernel name, launches per call, mean device time per call); the sum is the op's
+device time without launch gaps, to read beside the CUDA-graph timings of bench_render.py.
+"""
+import argparse
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import torch
+from torch.profiler import ProfilerActivity, profile
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import pseudostereo  # noqa: E402,F401
+from pseudostereo.testing import random_render_inputs  # noqa: E402
+
+
+def kernel_table(fn, calls):
+    for _ in range(3):
+        fn()
+    torch.cuda.synchronize()
+    with profile(activities=[ProfilerActivity.CUDA]) as prof:
+        for _ in range(calls):
+            fn()
+        torch.cuda.synchronize()
+    per = defaultdict(lambda: [0, 0.0])
+    for ev in prof.events():
+        if ev.device_type == torch.autograd.DeviceType.CUDA:
+            per[ev.name][0] += 1
+            per[ev.name][1] += ev.device_time
+    rows = sorted(per.items(), key=lambda kv: -kv[1][1])
+    total = sum(v[1] for _, v in rows) / calls
+    for name, (n, t) in rows:
+        print(f"| {name[:90]:<90} | {n / calls:>5.1f} | {t / calls:>9.1f} us |")
+    print(f"| {'total':<90} | {'':>5} | {total:>9.1f} us |")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--shape", type=int, nargs=4, default=(8, 3, 256, 512), metavar=("B", "C", "H", "W"))
+    p.add_argument("--fill-iters", type=int, default=4)
+    p.add_argument("--calls", type=int, default=20)
+    args = p.parse_args()
+    if not torch.cuda.is_available():
+        raise SystemExit("profile_render.py needs a CUDA device")
+    b, c, h, w = args.shape
+    img, disp = random_render_inputs(b, c, h, w, seed=0, device="cuda")
+    out = torch.ops.pseudostereo.render(img, disp, 1.0, args.fill_iters)
+    g, gd = torch.rand_like(img), torch.rand_like(disp)
+    print(f"# {torch.cuda.get_device_name()} | torch {torch.__version__} | shape {b}x{c}x{h}x{w} | "
+          f"fill_iters {args.fill_iters} | {args.calls} calls")
+    print("\n## forward\n| kernel | launches/call | device time/call |\n|---|---|---|")
+    kernel_table(lambda: torch.ops.pseudostereo.render(img, disp, 1.0, args.fill_iters), args.calls)
+    print("\n## backward\n| kernel | launches/call | device time/call |\n|---|---|---|")
+    kernel_table(lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, args.fill_iters),
+                 args.calls)
+
+
+if __name__ == "__main__":
+    main()
