@@ -5,6 +5,9 @@ Runs on CPU always and on CUDA where a GPU is present (the CUDA cases skip clean
 from __future__ import annotations
 
 import math
+import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -274,6 +277,38 @@ def test_backward_deterministic(device):
     for _ in range(3):
         b = torch.ops.pseudostereo.render_backward(g, gd, disp, r[2], r[3], 1.0, 4)
         assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
+
+
+@pytest.mark.parametrize("b", [1, 3, 8])
+def test_cpu_same_result_for_any_thread_count(b):
+    # rows and images are split between threads; the outputs must not depend on how
+    image, disp = random_render_inputs(b, 3, 37, 70, seed=10 + b, kind="nasty")
+    g, gd = torch.randn(b, 3, 37, 70), torch.randn(b, 1, 37, 70)
+    threads = torch.get_num_threads()
+    results = []
+    try:
+        for n in (1, 2, 3):
+            torch.set_num_threads(n)
+            fwd = kernel(image, disp, 1.0, 4)
+            bwd = torch.ops.pseudostereo.render_backward(g, gd, disp, fwd[2], fwd[3], 1.0, 4)
+            results.append(list(fwd) + list(bwd))
+    finally:
+        torch.set_num_threads(threads)
+    for other in results[1:]:
+        for a, c in zip(results[0], other):
+            assert torch.equal(a, c) or (a.is_floating_point() and torch.equal(a.nan_to_num(7.0), c.nan_to_num(7.0)))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or shutil.which("readelf") is None,
+                    reason="reads the ELF dynamic section with readelf")
+def test_cpu_kernel_built_with_openmp():
+    # at::parallel_for is an OpenMP pragma inlined from ATen's headers: an extension compiled without -fopenmp
+    # runs it on one thread whatever torch.set_num_threads says (this happened; setup.py adds the flag)
+    if "parallel backend: OpenMP" not in torch.__config__.parallel_info():
+        pytest.skip("torch does not use OpenMP here")
+    so = pseudostereo._C.__file__
+    dynamic = subprocess.run(["readelf", "-d", so], capture_output=True, text=True, check=True).stdout
+    assert "libgomp" in dynamic, f"{so} is not linked with OpenMP"
 
 
 # ----------------------------------------------------------------------------------------------------------
