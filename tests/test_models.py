@@ -201,6 +201,30 @@ def test_bench_models_runs_on_cpu(tmp_path):
     assert result["rows"][0]["fwd_bwd_ms"] > 0
 
 
+def test_bench_models_leaves_no_tensor_alive():
+    """A benchmark row frees its model and graph: a leaked graph inflates the peak memory of every later row."""
+    import gc
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_models.py"
+    spec = importlib.util.spec_from_file_location("bench_models", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    args = bench.parse_args(["--device", "cpu", "--batch", "1", "--height", "32", "--width", "64", "--warmup", "0",
+                             "--iters", "1"])
+
+    def live_tensor_bytes():
+        gc.collect()
+        return sum(o.untyped_storage().nbytes() for o in gc.get_objects() if issubclass(type(o), torch.Tensor))
+
+    before = live_tensor_bytes()
+    for _ in range(2):
+        row = bench.bench_one("tiny", {}, args, torch.device("cpu"), "fp32")
+        assert row["status"] == "ok" and row["saved_gib"] > 0
+    assert live_tensor_bytes() - before < 2**20
+
+
 def test_bench_synthetic_pair_is_consistent():
     """The NaN check's synthetic right view, warped with the true disparity, reproduces the left view."""
     import importlib.util
