@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# Everything that needs the GPU, in one or two device calls; every step is time-boxed and logged (packed into $OUT/gpu_logs.tgz) so
-# a call cut short keeps what it measured. Steps run in order of priority while time is left before BUDGET_S
-# (seconds from the start, default 570): a step gets at most its own limit and never more than what is left.
-#   OUT=dir bash benchmarks/gpu_all.sh          # all steps: build, CUDA tests, bench_render, memcheck,
-#                                                #   racecheck, bench_models, 200-step NaN check, bench_train_step
+# Everything that needs the GPU, in one or two device calls. Every step is time-boxed and logged (packed into
+# $OUT/gpu_logs.tgz), so a call cut short keeps what it measured. Steps run in order of priority while time is
+# left before BUDGET_S (seconds from the start, default 570): a step gets at most its own limit and never more
+# than what is left.
+#   OUT=dir bash benchmarks/gpu_all.sh          # all steps: build, CUDA tests, bench_render, profile_render,
+#                                                #   memcheck, racecheck, bench_models, 200-step NaN check,
+#                                                #   bench_train_step
 #   OUT=dir bash benchmarks/gpu_all.sh render   # the render steps only
 #   OUT=dir bash benchmarks/gpu_all.sh models   # the model and training steps only (builds if needed)
 set -uo pipefail
