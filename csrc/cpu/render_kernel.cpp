@@ -4,7 +4,9 @@
 // rows and keeps that row's z-buffer (W uint64 keys) in a private buffer: no atomics, no locks. The splat
 // also lists each row's holes and their distances to the row's landed pixels; the fill level of every hole (its
 // chessboard distance to a landed pixel) then follows from the neighbouring rows' distances, each row's holes
-// are sorted by level, and pass k visits exactly the level-k pixels, one image per task. The backward
+// are sorted by level, and pass k visits exactly the level-k pixels, one image per task. When filling, the splat
+// starts every hole as the source pixel at its own location (the value of a pixel no pass reaches; a pass reads
+// only lower levels, so nothing reads it before its own pass overwrites it). The backward
 // recomputes the levels the same way and runs the transposed passes as gathers over the pixels next to
 // filled holes, so it is deterministic.
 #include <ATen/ATen.h>
@@ -69,15 +71,19 @@ void compute_levels(const uint8_t* hd, uint8_t* level, RowLists& holes, int64_t 
     const uint8_t* hplane = hd + b * HW;
     uint8_t* lrow = level + r * W;
     const uint8_t* hrow = hplane + y * W;
-    for (int64_t x = 0; x < W; ++x) lrow[x] = hrow[x] == 0 ? 0 : kUnfilled;
     std::vector<int32_t>& list = holes[r];
-    for (const int32_t x : list) {
-      int best = hrow[x];  // dy = 0
-      for (int dy = 1; dy <= F && dy < best; ++dy) {
-        if (y - dy >= 0) best = std::min<int>(best, std::max<int>(dy, hplane[(y - dy) * W + x]));
-        if (y + dy < H) best = std::min<int>(best, std::max<int>(dy, hplane[(y + dy) * W + x]));
+    // min over |dy| <= F of max(|dy|, hd[y + dy]): whole rows of bytes, which the compiler vectorises. The
+    // distances are 0..F or kUnfilled, so the result is too.
+    std::copy(hrow, hrow + W, lrow);
+    if (!list.empty()) {
+      for (int dy = 1; dy <= F; ++dy) {
+        const uint8_t d = static_cast<uint8_t>(dy);
+        for (const int64_t yy : {y - dy, y + dy}) {
+          if (yy < 0 || yy >= H) continue;
+          const uint8_t* other = hplane + yy * W;
+          for (int64_t x = 0; x < W; ++x) lrow[x] = std::min(lrow[x], std::max(d, other[x]));
+        }
       }
-      lrow[x] = best <= F ? static_cast<uint8_t>(best) : kUnfilled;
     }
     // stable counting sort of the row's holes by level (x order kept within a level)
     const auto bucket = [&](int32_t x) { return lrow[x] == kUnfilled ? F + 1 : static_cast<int>(lrow[x]); };
@@ -123,17 +129,23 @@ void splat_rows(const img_t* image, const disp_t* disp, img_t* out, disp_t* rdis
       row_holes.clear();
       for (int64_t t = 0; t < W; ++t) {
         const bool empty = keys[t] == 0;
-        src[t] = empty ? -1 : static_cast<int32_t>(key_source(keys[t]));
+        // With filling, a hole starts as the source pixel at its own location: what it keeps if no pass reaches
+        // it, and never read before its own pass overwrites it (a pass reads only lower levels).
+        src[t] = empty ? (F > 0 ? static_cast<int32_t>(t) : -1) : static_cast<int32_t>(key_source(keys[t]));
         hrow[t] = empty;
         if (empty) row_holes.push_back(static_cast<int32_t>(t));
-        rdrow[t] = empty ? disp_t(0) : drow[src[t]];
+        rdrow[t] = src[t] < 0 ? disp_t(0) : drow[src[t]];
       }
       const img_t* irow = image + b * C * HW + y * W;
       img_t* orow = out + b * C * HW + y * W;
       for (int64_t c = 0; c < C; ++c) {
         const img_t* ic = irow + c * HW;
         img_t* oc = orow + c * HW;
-        for (int64_t t = 0; t < W; ++t) oc[t] = src[t] < 0 ? img_t(0) : ic[src[t]];
+        if (F > 0) {
+          for (int64_t t = 0; t < W; ++t) oc[t] = ic[src[t]];
+        } else {
+          for (int64_t t = 0; t < W; ++t) oc[t] = src[t] < 0 ? img_t(0) : ic[src[t]];
+        }
       }
       bool* vrow = valid + r * W;
       for (int64_t x = 0; x < W; ++x) vrow[x] = tgt[x] >= 0 && src[tgt[x]] == x;  // the winner is unique
@@ -190,15 +202,6 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cpu(const at::
                 fill_mean<img_t, at::opmath_type<img_t>>(out_p + b * C * HW, C, HW, W, p, m);
                 fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp_p + b * HW, 1, HW, W, p, m);
               }
-            }
-          }
-          // Still unfilled after the passes: the source pixel at the same location.
-          for (int64_t y = 0; y < H; ++y) {
-            const int64_t r = b * H + y;
-            const std::vector<int32_t>& list = holes[r];
-            for (size_t i = level_range(list, lev_p + r * W, kUnfilled).first; i < list.size(); ++i) {
-              copy_pixel(out_p + b * C * HW, img_p + b * C * HW, C, HW, y * W + list[i]);
-              copy_pixel(rdisp_p + b * HW, disp_p + b * HW, 1, HW, y * W + list[i]);
             }
           }
         }
