@@ -47,7 +47,7 @@ def extensions():
     sources = [os.path.join("csrc", "render.cpp")] + sorted(glob.glob(os.path.join("csrc", "cpu", "*.cpp")))
     cxx = ["-O3", "-ffp-contract=off"]
     link = []
-    if torch.__config__.parallel_info().find("parallel backend: OpenMP") >= 0 and sys.platform.startswith("linux"):
+    if "parallel backend: OpenMP" in torch.__config__.parallel_info() and sys.platform.startswith("linux"):
         # at::parallel_for is an OpenMP pragma inlined from ATen's headers: without -fopenmp the CPU kernel runs
         # on one thread. libgomp.so.1 then resolves to the copy torch has already loaded.
         cxx.append("-fopenmp")

@@ -188,9 +188,8 @@ def bench_one(name, kwargs, args, device, precision):
         row["status"] = f"OOM: {str(exc).splitlines()[0][:120]}"
     finally:
         del model, left, right
-        # the traceback of an OOM holds the frames of the failed pass and their activations in reference
-        # cycles: collect them now, or every later model inherits that memory (seen on the H100: one OOM made
-        # all the following models OOM)
+        # an OOM's traceback holds the failed pass's frames, and their activations, in reference cycles:
+        # collect them before the next model is built
         gc.collect()
         if device.type == "cuda":
             torch.cuda.empty_cache()

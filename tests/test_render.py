@@ -296,7 +296,7 @@ def test_cpu_same_result_for_any_thread_count(b):
         torch.set_num_threads(threads)
     for other in results[1:]:
         for a, c in zip(results[0], other):
-            assert torch.equal(a, c) or (a.is_floating_point() and torch.equal(a.nan_to_num(7.0), c.nan_to_num(7.0)))
+            torch.testing.assert_close(a, c, rtol=0, atol=0, equal_nan=True)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux") or shutil.which("readelf") is None,
