@@ -5,8 +5,10 @@ For each model and precision (fp32, bf16 autocast) it measures, at the paper's t
 
 * ``fwd_ms``: eval-mode forward under ``torch.no_grad`` (median over ``--iters`` after ``--warmup``);
 * ``fwd_bwd_ms``: train-mode forward + backward of the sum of the mean of every prediction (median);
-* ``peak_mem_gib``: peak allocated CUDA memory during forward + backward (``torch.cuda.max_memory_allocated``
-  after a reset; CUDA only, the CPU has no equivalent counter and reports null);
+* ``peak_mem_gib``: peak allocated memory during forward + backward. CUDA: ``torch.cuda.max_memory_allocated``
+  after a reset. CPU (``--cpu-peak``, one extra pass): the bytes live before the pass (parameters, buffers,
+  inputs) plus the peak of the running sum of the allocations and frees that ``torch.profiler`` records in
+  the pass (CPU has no allocator counter); otherwise null;
 * ``saved_gib``: bytes of the distinct tensors autograd saves for backward in one train-mode forward
   (``torch.autograd.graph.saved_tensors_hooks``), on any device: the activation memory of training, a
   lower bound of the peak (parameters, gradients, optimiser state and temporaries come on top).
@@ -58,6 +60,7 @@ def parse_args(argv=None):
     p.add_argument("--json", default=None, help="write the results here")
     p.add_argument("--no-time", action="store_true", help="skip the timings (parameters and saved_gib only)")
     p.add_argument("--nan-only", action="store_true", help="run only the --nan-steps check")
+    p.add_argument("--cpu-peak", action="store_true", help="CPU: measure peak_mem_gib with torch.profiler")
     p.add_argument("--no-tf32", action="store_true",
                    help="disable TF32 in cuDNN convolutions (on by default in PyTorch) and matmuls: true fp32")
     args = p.parse_args(argv)
@@ -134,6 +137,31 @@ def saved_activation_bytes(model, left, right, device, precision) -> int:
     return sum(seen.values())
 
 
+def profiled_peak_bytes(fn) -> int | None:
+    """Peak of the running sum of the allocations minus frees recorded by ``torch.profiler`` while ``fn`` runs
+    (bytes above what was live before), or None where this torch's profiler does not expose them."""
+    from torch.profiler import ProfilerActivity, profile
+
+    try:
+        from torch._C._profiler import _EventType
+    except ImportError:
+        return None
+    with profile(activities=[ProfilerActivity.CPU], profile_memory=True) as prof:
+        fn()
+    events = []
+    stack = list(prof.profiler.kineto_results.experimental_event_tree())
+    while stack:
+        node = stack.pop()
+        if node.tag == _EventType.Allocation:
+            events.append((node.start_time_ns, node.extra_fields.alloc_size))
+        stack.extend(node.children)
+    live = peak = 0
+    for _, size in sorted(events):
+        live += size
+        peak = max(peak, live)
+    return peak
+
+
 def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
     """channels_last for 4-D parameters / buffers, channels_last_3d for 5-D ones (Module.to cannot mix them)."""
     for t in list(model.parameters()) + list(model.buffers()):
@@ -180,7 +208,14 @@ def bench_one(name, kwargs, args, device, precision):
             torch.cuda.synchronize()
             torch.cuda.reset_peak_memory_stats()
         row["fwd_bwd_ms"] = statistics.median(timer(fwd_bwd, args.warmup, args.iters))
-        row["peak_mem_gib"] = torch.cuda.max_memory_allocated() / 2**30 if device.type == "cuda" else None
+        if device.type == "cuda":
+            row["peak_mem_gib"] = torch.cuda.max_memory_allocated() / 2**30
+        elif args.cpu_peak:
+            before = sum(t.numel() * t.element_size() for t in [*model.parameters(), *model.buffers(), left, right])
+            traced = profiled_peak_bytes(fwd_bwd)
+            row["peak_mem_gib"] = None if traced is None else (before + traced) / 2**30
+        else:
+            row["peak_mem_gib"] = None
         row["saved_gib"] = saved_activation_bytes(model, left, right, device, precision) / 2**30
         model.zero_grad(set_to_none=True)
         row["status"] = "ok"

@@ -385,3 +385,38 @@ def test_models_command_lists_registry(capsys):
     assert rows[0]["params"] == count_parameters(create_model(rows[0]["name"]))
     assert main(["models", "nothing_like_this"]) == 2
     assert "no registered model matches" in capsys.readouterr().err
+
+
+def _saved_bytes(model, left, right) -> int:
+    seen = {}
+
+    def pack(t):
+        seen[t.untyped_storage().data_ptr()] = t.untyped_storage().nbytes()
+        return t.detach()
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        preds = model(left, right)
+    del preds
+    return sum(seen.values())
+
+
+def test_psmnet_lean_regression_is_exact_and_keeps_no_full_resolution_volume():
+    left, right = _pair()
+    b, _, h, w = left.shape
+    results = []
+    for lean in (False, True):
+        torch.manual_seed(0)
+        model = create_model("psmnet", max_disp=64, lean_regression=lean).train()
+        preds = model(left, right)
+        sum(p.mean() for p in preds).backward()
+        grads = {n: p.grad.clone() for n, p in model.named_parameters()}
+        results.append(([p.detach() for p in preds], grads, _saved_bytes(model, left, right)))
+    (p0, g0, s0), (p1, g1, s1) = results
+    for a, c in zip(p0, p1):
+        torch.testing.assert_close(c, a, rtol=0, atol=0)
+    for n in g0:
+        torch.testing.assert_close(g1[n], g0[n], rtol=0, atol=0, msg=n)
+    # the dense path keeps three [B, D, H, W] float32 probability volumes for backward; the lean one keeps
+    # none, only the three 1/4-resolution costs they come from (1/64 of a volume each)
+    volume = b * 64 * h * w * 4
+    assert s0 - s1 >= 3 * volume * (1 - 1 / 64), (s0, s1, volume)

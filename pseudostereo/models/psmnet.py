@@ -33,7 +33,11 @@ __all__ = ["PSMNetConfig", "PSMNet", "psmnet"]
 @dataclass
 class PSMNetConfig:
     max_disp: int = 192  #: number of disparity candidates (pixels, input resolution); multiple of 16
-    grad_checkpoint: bool = False  #: recompute the 3-D hourglasses in backward (less memory, ~25 % slower)
+    grad_checkpoint: bool = False  #: recompute each 3-D hourglass in backward (less memory, ~25 % slower)
+    #: upsample + soft-argmin one sample at a time, recomputed in backward: the full-resolution [D, H, W]
+    #: probability volumes (0.75 GiB per output at batch 8, 256x512, fp32) are never kept for backward and
+    #: only one sample's exists at a time. Same values and gradients; see docs/models.md for the measured saving.
+    lean_regression: bool = True
 
     def __post_init__(self) -> None:
         if self.max_disp < 16 or self.max_disp % 16:
@@ -172,20 +176,37 @@ class PSMNet(StereoModel):
             vol[:, c:, d, :, d:] = fr[..., : w - d]
         return vol
 
-    def _regress(self, cost: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    def _regress_dense(self, cost: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         cost = F.interpolate(cost, size=(self.max_disp, *size), mode="trilinear", align_corners=False)
         return soft_argmin(cost[:, 0], dim=1)
 
+    def _regress(self, cost: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        """[B, 1, D/4, h, w] cost -> [B, 1, H, W] disparity (trilinear upsampling, soft-argmin over D)."""
+        if not (self.config.lean_regression and torch.is_grad_enabled() and cost.requires_grad):
+            return self._regress_dense(cost, size)
+        # Per sample, under checkpoint: autograd keeps only the small 1/4-resolution slice, and backward
+        # recomputes one sample's full-resolution volume at a time.
+        return torch.cat(
+            [checkpoint(self._regress_dense, c, size, use_reentrant=False) for c in cost.split(1, dim=0)], dim=0
+        )
+
+    def _stage(self, k: int, x, cost0, presqu, postsqu, prev_cost):
+        """Hourglass k (1-3) on x with the residual to cost0, and its classifier (+ the previous stage's cost)."""
+        out, pre, post = getattr(self, f"dres{k + 1}")(x, presqu, postsqu)
+        out = out + cost0
+        cost = getattr(self, f"classif{k}")(out)
+        return out, pre, post, (cost if prev_cost is None else cost + prev_cost)
+
     def _aggregate(self, cost0):
-        out1, pre1, post1 = self.dres2(cost0, None, None)
-        out1 = out1 + cost0
-        out2, _pre2, post2 = self.dres3(out1, pre1, post1)
-        out2 = out2 + cost0
-        out3, _pre3, _post3 = self.dres4(out2, pre1, post2)
-        out3 = out3 + cost0
-        cost1 = self.classif1(out1)
-        cost2 = self.classif2(out2) + cost1
-        cost3 = self.classif3(out3) + cost2
+        """The three stacked hourglasses -> their three [B, 1, D/4, h, w] costs. With ``grad_checkpoint`` each
+        hourglass is one checkpointed segment, so backward holds one hourglass's activations at a time."""
+        stage = self._stage
+        if self.config.grad_checkpoint and self.training and torch.is_grad_enabled():
+            def stage(*args):
+                return checkpoint(self._stage, *args, use_reentrant=False)
+        out1, pre1, post1, cost1 = stage(1, cost0, cost0, None, None, None)
+        out2, _pre2, post2, cost2 = stage(2, out1, cost0, pre1, post1, cost1)
+        _out3, _pre3, _post3, cost3 = stage(3, out2, cost0, pre1, post2, cost2)
         return cost1, cost2, cost3
 
     def predict(self, left, right):
@@ -194,10 +215,7 @@ class PSMNet(StereoModel):
         vol = self.concat_volume(feats[:b], feats[b:], self.max_disp // 4)
         cost0 = self.dres0(vol)
         cost0 = self.dres1(cost0) + cost0
-        if self.config.grad_checkpoint and self.training and torch.is_grad_enabled():
-            costs = checkpoint(self._aggregate, cost0, use_reentrant=False)
-        else:
-            costs = self._aggregate(cost0)
+        costs = self._aggregate(cost0)
         size = left.shape[-2:]
         if not self.training:
             return [self._regress(costs[2], size)]
