@@ -8,6 +8,8 @@
 #                                                #   bench_train_step
 #   OUT=dir bash benchmarks/gpu_all.sh render   # the render steps only
 #   OUT=dir bash benchmarks/gpu_all.sh models   # the model and training steps only (builds if needed)
+#   OUT=dir bash benchmarks/gpu_all.sh ncu      # Nsight Compute counters of every render kernel (one fwd + bwd)
+#   OUT=dir bash benchmarks/gpu_all.sh psmnet   # PSMNet fp32 peak memory: lean regression, dense, checkpointed
 set -uo pipefail
 PHASE=${1:-all}
 # The device tool returns at most 8 files from $OUT: the logs are written to $LOGS and packed into
@@ -46,6 +48,25 @@ if [[ $PHASE == render || $PHASE == all ]]; then
   tail -2 "$LOGS/memcheck.txt"
   step racecheck 80 compute-sanitizer --tool racecheck --error-exitcode 3 python benchmarks/sanitize_render.py
   tail -2 "$LOGS/racecheck.txt"
+fi
+if [[ $PHASE == ncu ]]; then
+  # the render kernels of one forward (splat, F fill passes) and one backward (levels, F passes, gather)
+  step ncu 240 ncu --kernel-name-base function -k 'regex:splat_rows|fill_pass|level_kernel|fill_backward|gather_backward' \
+    -c 16 --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
+    --section SchedulerStats --section MemoryWorkloadAnalysis python benchmarks/profile_render.py --once
+  grep -a -E "^  [a-z_]+.*\(|Duration|Compute \(SM\) Throughput|Memory Throughput|Achieved Occupancy|Warp Cycles Per Issued|Registers Per" \
+    "$LOGS/ncu.txt" | head -120
+fi
+if [[ $PHASE == psmnet ]]; then
+  step psmnet_mem 240 python benchmarks/bench_models.py --device cuda --models psmnet --precisions fp32,bf16 --warmup 1 \
+    --iters 3 --json "$LOGS/bench_psmnet_lean.json"
+  tail -3 "$LOGS/psmnet_mem.txt"
+  step psmnet_mem_dense 120 python benchmarks/bench_models.py --device cuda --models psmnet --precisions fp32 --warmup 1 \
+    --iters 3 --model-kwargs '{"psmnet": {"lean_regression": false}}' --json "$LOGS/bench_psmnet_dense.json"
+  tail -2 "$LOGS/psmnet_mem_dense.txt"
+  step psmnet_mem_ckpt 150 python benchmarks/bench_models.py --device cuda --models psmnet --precisions fp32 --warmup 1 \
+    --iters 3 --model-kwargs '{"psmnet": {"grad_checkpoint": true}}' --json "$LOGS/bench_psmnet_ckpt.json"
+  tail -2 "$LOGS/psmnet_mem_ckpt.txt"
 fi
 if [[ $PHASE == models || $PHASE == all ]]; then
   step bench_models 150 python benchmarks/bench_models.py --device cuda --warmup 1 --iters 5 --json "$LOGS/bench_models.json"

@@ -1,6 +1,7 @@
 """Where the CUDA render op spends its time: every kernel of one forward and one backward, from torch.profiler.
 
     python benchmarks/profile_render.py [--shape 8 3 256 512] [--fill-iters 4]
+    ncu --section SpeedOfLight ... python benchmarks/profile_render.py --once   # one forward + one backward
 
 Prints one table per pass (kernel name, launches per call, mean device time per call); the sum is the op's
 device time without launch gaps, to read beside the CUDA-graph timings of bench_render.py.
@@ -43,6 +44,8 @@ def main():
     p.add_argument("--shape", type=int, nargs=4, default=(8, 3, 256, 512), metavar=("B", "C", "H", "W"))
     p.add_argument("--fill-iters", type=int, default=4)
     p.add_argument("--calls", type=int, default=20)
+    p.add_argument("--once", action="store_true",
+                   help="run one forward and one backward, nothing else (for Nsight Compute's counters)")
     args = p.parse_args()
     if not torch.cuda.is_available():
         raise SystemExit("profile_render.py needs a CUDA device")
@@ -50,6 +53,10 @@ def main():
     img, disp = random_render_inputs(b, c, h, w, seed=0, device="cuda")
     out = torch.ops.pseudostereo.render(img, disp, 1.0, args.fill_iters)
     g, gd = torch.rand_like(img), torch.rand_like(disp)
+    if args.once:
+        torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, args.fill_iters)
+        torch.cuda.synchronize()
+        return
     print(f"# {torch.cuda.get_device_name()} | torch {torch.__version__} | shape {b}x{c}x{h}x{w} | "
           f"fill_iters {args.fill_iters} | {args.calls} calls")
     print("\n## forward\n| kernel | launches/call | device time/call |\n|---|---|---|")
