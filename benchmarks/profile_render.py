@@ -3,8 +3,9 @@
     python benchmarks/profile_render.py [--shape 8 3 256 512] [--fill-iters 4]
     ncu --section SpeedOfLight ... python benchmarks/profile_render.py --once   # one forward + one backward
 
-Prints one table per pass (kernel name, launches per call, mean device time per call); the sum is the op's
-device time without launch gaps, to read beside the CUDA-graph timings of bench_render.py.
+Prints one table per direction with a row per kernel launch in launch order (so each fill pass shows its
+own time): launch index, kernel name, mean device time over the calls. The total is the op's device time
+without launch gaps, to read beside the CUDA-graph timings of bench_render.py.
 """
 import argparse
 import sys
@@ -20,6 +21,8 @@ from pseudostereo.testing import random_render_inputs  # noqa: E402
 
 
 def kernel_table(fn, calls):
+    """Per launch, in launch order: kernel name and mean device time over ``calls`` calls (every call makes the
+    same launches), so each fill pass shows its own time; then the total per call."""
     for _ in range(3):
         fn()
     torch.cuda.synchronize()
@@ -27,16 +30,18 @@ def kernel_table(fn, calls):
         for _ in range(calls):
             fn()
         torch.cuda.synchronize()
-    per = defaultdict(lambda: [0, 0.0])
-    for ev in prof.events():
-        if ev.device_type == torch.autograd.DeviceType.CUDA:
-            per[ev.name][0] += 1
-            per[ev.name][1] += ev.device_time
-    rows = sorted(per.items(), key=lambda kv: -kv[1][1])
-    total = sum(v[1] for _, v in rows) / calls
-    for name, (n, t) in rows:
-        print(f"| {name[:90]:<90} | {n / calls:>5.1f} | {t / calls:>9.1f} us |")
-    print(f"| {'total':<90} | {'':>5} | {total:>9.1f} us |")
+    kernels = sorted((ev for ev in prof.events() if ev.device_type == torch.autograd.DeviceType.CUDA),
+                     key=lambda ev: ev.time_range.start)
+    per_call = len(kernels) // calls
+    if per_call == 0 or per_call * calls != len(kernels):
+        raise SystemExit(f"{len(kernels)} kernels for {calls} calls: not the same launches in every call")
+    total = 0.0
+    for j in range(per_call):
+        launches = kernels[j::per_call]
+        mean = sum(ev.device_time for ev in launches) / calls
+        total += mean
+        print(f"| {j:>3} | {launches[0].name[:90]:<90} | {mean:>9.1f} us |")
+    print(f"| {'':>3} | {'total':<90} | {total:>9.1f} us |")
 
 
 def main():
@@ -59,9 +64,9 @@ def main():
         return
     print(f"# {torch.cuda.get_device_name()} | torch {torch.__version__} | shape {b}x{c}x{h}x{w} | "
           f"fill_iters {args.fill_iters} | {args.calls} calls")
-    print("\n## forward\n| kernel | launches/call | device time/call |\n|---|---|---|")
+    print("\n## forward\n| launch | kernel | device time |\n|---|---|---|")
     kernel_table(lambda: torch.ops.pseudostereo.render(img, disp, 1.0, args.fill_iters), args.calls)
-    print("\n## backward\n| kernel | launches/call | device time/call |\n|---|---|---|")
+    print("\n## backward\n| launch | kernel | device time |\n|---|---|---|")
     kernel_table(lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, args.fill_iters),
                  args.calls)
 
