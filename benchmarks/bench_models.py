@@ -149,7 +149,10 @@ def profiled_peak_bytes(fn) -> int | None:
     with profile(activities=[ProfilerActivity.CPU], profile_memory=True) as prof:
         fn()
     events = []
-    stack = list(prof.profiler.kineto_results.experimental_event_tree())
+    try:
+        stack = list(prof.profiler.kineto_results.experimental_event_tree())
+    except AttributeError:  # a private API: gone or renamed in this torch
+        return None
     while stack:
         node = stack.pop()
         if node.tag == _EventType.Allocation:

@@ -201,6 +201,30 @@ def test_bench_models_runs_on_cpu(tmp_path):
     assert result["rows"][0]["fwd_bwd_ms"] > 0
 
 
+def test_bench_models_profiled_peak_counts_live_bytes():
+    """The CPU peak of bench_models (torch.profiler's allocation trace) on a known pattern: 4 MB and 8 MB live
+    together, freed, then 2 MB: the peak is 12 MB, not the 14 MB of all allocations."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_models.py"
+    spec = importlib.util.spec_from_file_location("bench_models", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+
+    def pattern():
+        a = torch.empty(2**20, dtype=torch.float32)
+        b = torch.empty(2**21, dtype=torch.float32)
+        del a, b
+        c = torch.empty(2**19, dtype=torch.float32)
+        del c
+
+    peak = bench.profiled_peak_bytes(pattern)
+    if peak is None:
+        pytest.skip("this torch's profiler does not expose its allocation events")
+    assert 12 * 2**20 <= peak < 12 * 2**20 + 2**16, peak
+
+
 def test_bench_models_leaves_no_tensor_alive():
     """A benchmark row frees its model and graph: a leaked graph inflates the peak memory of every later row."""
     import gc
