@@ -8,6 +8,8 @@
 #                                                #   bench_train_step
 #   OUT=dir bash benchmarks/gpu_all.sh render   # the render steps only
 #   OUT=dir bash benchmarks/gpu_all.sh models   # the model and training steps only (builds if needed)
+#   OUT=dir bash benchmarks/gpu_all.sh pixel    # PSEUDOSTEREO_CUDA_FILL=pixel (csrc/cuda/launch.cuh) against the
+#                                                #   default in one call: CUDA tests, sanitizers, timings
 #   OUT=dir bash benchmarks/gpu_all.sh ncu      # Nsight Compute counters of every render kernel (one fwd + bwd)
 #   OUT=dir bash benchmarks/gpu_all.sh psmnet   # PSMNet fp32 peak memory: lean regression, dense, checkpointed
 set -uo pipefail
@@ -48,6 +50,26 @@ if [[ $PHASE == render || $PHASE == all ]]; then
   tail -2 "$LOGS/memcheck.txt"
   step racecheck 80 compute-sanitizer --tool racecheck --error-exitcode 3 python benchmarks/sanitize_render.py
   tail -2 "$LOGS/racecheck.txt"
+fi
+if [[ $PHASE == pixel ]]; then
+  step pytest_pixel 150 env PSEUDOSTEREO_CUDA_FILL=pixel python -m pytest tests/test_render.py -q -p no:cacheprovider \
+    -k cuda --tb=short
+  grep -a -E "FAILED|ERROR" "$LOGS/pytest_pixel.txt" | head -12; tail -1 "$LOGS/pytest_pixel.txt"
+  step bench_render_default 100 python benchmarks/bench_render.py --device cuda --json "$LOGS/bench_render_default.json"
+  tail -6 "$LOGS/bench_render_default.txt"
+  step bench_render_pixel 100 env PSEUDOSTEREO_CUDA_FILL=pixel python benchmarks/bench_render.py --device cuda \
+    --json "$LOGS/bench_render_pixel.json"
+  tail -6 "$LOGS/bench_render_pixel.txt"
+  step profile_pixel 60 env PSEUDOSTEREO_CUDA_FILL=pixel python benchmarks/profile_render.py
+  cat "$LOGS/profile_pixel.txt"
+  step memcheck_pixel 90 env PSEUDOSTEREO_CUDA_FILL=pixel compute-sanitizer --tool memcheck --error-exitcode 3 \
+    python benchmarks/sanitize_render.py
+  tail -2 "$LOGS/memcheck_pixel.txt"
+  step racecheck_pixel 80 env PSEUDOSTEREO_CUDA_FILL=pixel compute-sanitizer --tool racecheck --error-exitcode 3 \
+    python benchmarks/sanitize_render.py
+  tail -2 "$LOGS/racecheck_pixel.txt"
+  step profile_default 60 python benchmarks/profile_render.py
+  cat "$LOGS/profile_default.txt"
 fi
 if [[ $PHASE == ncu ]]; then
   # the render kernels of one forward (splat, F fill passes) and one backward (levels, F passes, gather)

@@ -429,3 +429,38 @@ def test_cuda_64bit_offsets():
             assert torch.equal(a, b)
         else:
             torch.testing.assert_close(a, b, rtol=2e-3, atol=2e-3)
+
+
+CUDA_FILL_CASES = [  # (shape, kind, baseline, fill_iters, dtype)
+    ((8, 3, 256, 512), "planar", 1.0, 4, torch.float32),
+    ((2, 3, 64, 96), "uniform", -1.0, 16, torch.float32),
+    ((3, 2, 33, 47), "half", 0.5, 1, torch.float64),
+    ((2, 3, 40, 64), "nasty", 1.0, 4, torch.float16),
+    ((2, 3, 40, 64), "planar", -2.5, 4, torch.bfloat16),
+    ((1, 3, 7, 16384), "planar", 1.0, 4, torch.float32),
+]
+
+
+@pytest.mark.cuda
+@pytest.mark.parametrize("case", range(len(CUDA_FILL_CASES)))
+def test_cuda_per_pixel_fill_is_bitwise_the_default(case, monkeypatch):
+    """PSEUDOSTEREO_CUDA_FILL=pixel (one pixel per thread, early exits) computes exactly what the default kernels
+    compute: forward outputs and backward gradients are bitwise equal."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    shape, kind, baseline, fill_iters, dtype = CUDA_FILL_CASES[case]
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, device="cuda", dtype=dtype)
+    results = []
+    for mode in ("default", "pixel"):
+        if mode == "pixel":
+            monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "pixel")
+        else:
+            monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL", raising=False)
+        out = kernel(image, disp, baseline, fill_iters)
+        g, gd = torch.ones_like(out[0]).cumsum(-1) / shape[-1], torch.ones_like(out[1]).cumsum(-2) / shape[-2]
+        grads = torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], baseline, fill_iters)
+        torch.cuda.synchronize()
+        results.append((*out, *grads))
+    for name, a, b in zip(("rendered", "rendered_disparity", "hole", "valid", "grad_image", "grad_disparity"),
+                          *results):
+        torch.testing.assert_close(b, a, rtol=0, atol=0, equal_nan=True, msg=f"{name} differs")

@@ -22,10 +22,16 @@ namespace pseudostereo {
 namespace {
 
 // Levels from the hole mask; also clears the flags of written extra-gradients (saves a memset launch).
+// early_exit (PSEUDOSTEREO_CUDA_FILL=pixel, launch.cuh): a landed pixel is written without the index divisions.
 __global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ level, uint8_t* __restrict__ eflag,
-                             int64_t N, int64_t H, int64_t W, int F) {
+                             int64_t N, int64_t H, int64_t W, int F, bool early_exit) {
   const int64_t HW = H * W;
   for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    if (early_exit && !hole[i]) {  // fill_level's first test, on the same byte (hole + b * HW + p = hole + i)
+      level[i] = 0;
+      eflag[i] = 0;
+      continue;
+    }
     const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
     level[i] = fill_level(hole + b * HW, H, W, y, x, F);
     eflag[i] = 0;
@@ -36,9 +42,10 @@ template <typename img_t, typename disp_t>
 __global__ void fill_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
                                      at::opmath_type<img_t>* extra, at::opmath_type<disp_t>* extra_d,
                                      const uint8_t* __restrict__ level, uint8_t* eflag, int64_t N, int64_t C,
-                                     int64_t H, int64_t W, int k) {
+                                     int64_t H, int64_t W, int k, bool early_exit) {
   const int64_t HW = H * W;
   for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    if (early_exit && level[i] != k - 1) continue;  // the test below, before the index divisions
     const int64_t b = i / HW, p = i - b * HW;
     const uint8_t* lev = level + b * HW;
     if (lev[p] != k - 1) continue;
@@ -92,8 +99,9 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
   at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
   at::Tensor eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  const bool early_exit = cuda_fill_per_pixel();
   level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(),
-                                                        eflag.data_ptr<uint8_t>(), N, H, W, F);
+                                                        eflag.data_ptr<uint8_t>(), N, H, W, F, early_exit);
   C10_CUDA_KERNEL_LAUNCH_CHECK();
 
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "render_backward_cuda_image", [&] {
@@ -117,7 +125,7 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
           for (int k = F; k >= 1; --k) {
             fill_backward_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
                 grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(),
-                eflag.data_ptr<uint8_t>(), N, C, H, W, k);
+                eflag.data_ptr<uint8_t>(), N, C, H, W, k, early_exit);
             C10_CUDA_KERNEL_LAUNCH_CHECK();
           }
           gather_backward_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(

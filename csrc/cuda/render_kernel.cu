@@ -115,6 +115,31 @@ __global__ void fill_pass_kernel(const img_t* __restrict__ image, const disp_t* 
   }
 }
 
+// One fill pass, one pixel per thread (PSEUDOSTEREO_CUDA_FILL=pixel; not yet measured on a GPU, see
+// docs/benchmarks.md). The pass above gives each thread 16 pixels, which it fills one after the other, each
+// after a chain of dependent loads, so a thread in a run of 16 holes sets the pass's duration. Here a thread
+// reads its own level byte and leaves unless the pixel is unfilled; the per-pixel work is the same.
+template <typename img_t, typename disp_t>
+__global__ void fill_pixel_pass_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
+                                       img_t* out, disp_t* rdisp, uint8_t* level, int64_t N, int64_t C, int64_t H,
+                                       int64_t W, int k, bool last) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    if (LevelLoad()(level + i) != kUnfilled) continue;
+    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+    uint8_t* lev = level + b * HW;
+    const uint32_t m = neighbours_below(lev, H, W, y, x, k);
+    if (m != 0) {
+      fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
+      fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
+      level_store(lev + p, static_cast<uint8_t>(k));
+    } else if (last) {
+      copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
+      copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
+    }
+  }
+}
+
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at::Tensor& image_in,
                                                                        const at::Tensor& disparity_in,
                                                                        double baseline, int64_t fill_iters) {
@@ -158,10 +183,17 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
           use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), rows, C, H, W,
           static_cast<float>(baseline));
       C10_CUDA_KERNEL_LAUNCH_CHECK();
+      const bool per_pixel = cuda_fill_per_pixel();
       for (int k = 1; k <= F; ++k) {
-        fill_pass_kernel<img_t, disp_t><<<blocks_for((N + 15) / 16), kThreads, 0, stream>>>(
-            image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
-            rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), N, C, H, W, k, k == F);
+        if (per_pixel) {
+          fill_pixel_pass_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
+              image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
+              rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), N, C, H, W, k, k == F);
+        } else {
+          fill_pass_kernel<img_t, disp_t><<<blocks_for((N + 15) / 16), kThreads, 0, stream>>>(
+              image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
+              rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), N, C, H, W, k, k == F);
+        }
         C10_CUDA_KERNEL_LAUNCH_CHECK();
       }
     });
