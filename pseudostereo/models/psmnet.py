@@ -200,10 +200,11 @@ class PSMNet(StereoModel):
     def _aggregate(self, cost0):
         """The three stacked hourglasses -> their three [B, 1, D/4, h, w] costs. With ``grad_checkpoint`` each
         hourglass is one checkpointed segment, so backward holds one hourglass's activations at a time."""
-        stage = self._stage
-        if self.config.grad_checkpoint and self.training and torch.is_grad_enabled():
-            def stage(*args):
-                return checkpoint(self._stage, *args, use_reentrant=False)
+        recompute = self.config.grad_checkpoint and self.training and torch.is_grad_enabled()
+
+        def stage(*args):
+            return checkpoint(self._stage, *args, use_reentrant=False) if recompute else self._stage(*args)
+
         out1, pre1, post1, cost1 = stage(1, cost0, cost0, None, None, None)
         out2, _pre2, post2, cost2 = stage(2, out1, cost0, pre1, post1, cost1)
         _out3, _pre3, _post3, cost3 = stage(3, out2, cost0, pre1, post2, cost2)
