@@ -74,13 +74,32 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
   }
 }
 
+// Pass k at the unfilled pixel i (flat index over B*H*W): the mean of its neighbours filled before pass k, or,
+// in the last pass, the source pixel when none is.
+template <typename img_t, typename disp_t>
+__device__ __forceinline__ void fill_unfilled_pixel(const img_t* image, const disp_t* disp, img_t* out,
+                                                    disp_t* rdisp, uint8_t* level, int64_t i, int64_t C, int64_t H,
+                                                    int64_t W, int k, bool last) {
+  const int64_t HW = H * W;
+  const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+  uint8_t* lev = level + b * HW;
+  const uint32_t m = neighbours_below(lev, H, W, y, x, k);
+  if (m != 0) {
+    fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
+    fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
+    level_store(lev + p, static_cast<uint8_t>(k));
+  } else if (last) {
+    copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
+    copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
+  }
+}
+
 // One fill pass. Each thread scans 16 consecutive level bytes with one 16-byte load (the level map is
 // allocated by us, so aligned) and works only on the unfilled pixels among them.
 template <typename img_t, typename disp_t>
 __global__ void fill_pass_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
                                  img_t* out, disp_t* rdisp, uint8_t* level, int64_t N,
                                  int64_t C, int64_t H, int64_t W, int k, bool last) {
-  const int64_t HW = H * W;
   const int64_t groups = (N + 15) / 16;
   for (int64_t g = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; g < groups; g += int64_t(gridDim.x) * blockDim.x) {
     const int64_t i0 = g * 16;
@@ -99,18 +118,7 @@ __global__ void fill_pass_kernel(const img_t* __restrict__ image, const disp_t* 
     while (todo != 0) {
       const int j = __ffs(todo) - 1;
       todo &= todo - 1;
-      const int64_t i = i0 + j;
-      const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
-      uint8_t* lev = level + b * HW;
-      const uint32_t m = neighbours_below(lev, H, W, y, x, k);
-      if (m != 0) {
-        fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
-        fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
-        level_store(lev + p, static_cast<uint8_t>(k));
-      } else if (last) {
-        copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
-        copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
-      }
+      fill_unfilled_pixel(image, disp, out, rdisp, level, i0 + j, C, H, W, k, last);
     }
   }
 }
@@ -123,20 +131,9 @@ template <typename img_t, typename disp_t>
 __global__ void fill_pixel_pass_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
                                        img_t* out, disp_t* rdisp, uint8_t* level, int64_t N, int64_t C, int64_t H,
                                        int64_t W, int k, bool last) {
-  const int64_t HW = H * W;
   for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
     if (LevelLoad()(level + i) != kUnfilled) continue;
-    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
-    uint8_t* lev = level + b * HW;
-    const uint32_t m = neighbours_below(lev, H, W, y, x, k);
-    if (m != 0) {
-      fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
-      fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
-      level_store(lev + p, static_cast<uint8_t>(k));
-    } else if (last) {
-      copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
-      copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
-    }
+    fill_unfilled_pixel(image, disp, out, rdisp, level, i, C, H, W, k, last);
   }
 }
 
