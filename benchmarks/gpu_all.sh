@@ -8,8 +8,8 @@
 #                                                #   bench_train_step
 #   OUT=dir bash benchmarks/gpu_all.sh render   # the render steps only
 #   OUT=dir bash benchmarks/gpu_all.sh models   # the model and training steps only (builds if needed)
-#   OUT=dir bash benchmarks/gpu_all.sh pixel    # PSEUDOSTEREO_CUDA_FILL=pixel (csrc/cuda/launch.cuh) against the
-#                                                #   default in one call: CUDA tests, sanitizers, timings
+#   OUT=dir bash benchmarks/gpu_all.sh fill     # the PSEUDOSTEREO_CUDA_FILL variants (csrc/cuda/launch.cuh) in
+#                                                #   one call: CUDA tests, timings, sanitizers
 #   OUT=dir bash benchmarks/gpu_all.sh ncu      # Nsight Compute counters of every render kernel (one fwd + bwd)
 #   OUT=dir bash benchmarks/gpu_all.sh psmnet   # PSMNet fp32 peak memory: lean regression, dense, checkpointed
 set -uo pipefail
@@ -51,25 +51,31 @@ if [[ $PHASE == render || $PHASE == all ]]; then
   step racecheck 80 compute-sanitizer --tool racecheck --error-exitcode 3 python benchmarks/sanitize_render.py
   tail -2 "$LOGS/racecheck.txt"
 fi
-if [[ $PHASE == pixel ]]; then
-  step pytest_pixel 150 env PSEUDOSTEREO_CUDA_FILL=pixel python -m pytest tests/test_render.py -q -p no:cacheprovider \
+if [[ $PHASE == fill ]]; then
+  # the CUDA suite (includes the bitwise group/pixel/tile comparison) under the default and under tile, timings of
+  # the three fill variants, then the sanitizers under tile and pixel
+  step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
+  grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
+  step pytest_tile 120 env PSEUDOSTEREO_CUDA_FILL=tile python -m pytest tests/test_render.py -q -p no:cacheprovider \
     -k cuda --tb=short
-  grep -a -E "FAILED|ERROR" "$LOGS/pytest_pixel.txt" | head -12; tail -1 "$LOGS/pytest_pixel.txt"
-  step bench_render_default 100 python benchmarks/bench_render.py --device cuda --json "$LOGS/bench_render_default.json"
-  tail -6 "$LOGS/bench_render_default.txt"
-  step bench_render_pixel 100 env PSEUDOSTEREO_CUDA_FILL=pixel python benchmarks/bench_render.py --device cuda \
-    --json "$LOGS/bench_render_pixel.json"
-  tail -6 "$LOGS/bench_render_pixel.txt"
-  step profile_pixel 60 env PSEUDOSTEREO_CUDA_FILL=pixel python benchmarks/profile_render.py
+  grep -a -E "FAILED|ERROR" "$LOGS/pytest_tile.txt" | head -12; tail -1 "$LOGS/pytest_tile.txt"
+  for mode in tile group pixel; do
+    step bench_render_$mode 90 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/bench_render.py --device cuda \
+      --json "$LOGS/bench_render_$mode.json"
+    tail -7 "$LOGS/bench_render_$mode.txt"
+  done
+  step profile_tile 45 env PSEUDOSTEREO_CUDA_FILL=tile python benchmarks/profile_render.py
+  cat "$LOGS/profile_tile.txt"
+  for mode in tile pixel; do
+    step memcheck_$mode 80 env PSEUDOSTEREO_CUDA_FILL=$mode compute-sanitizer --tool memcheck --error-exitcode 3 \
+      python benchmarks/sanitize_render.py
+    tail -2 "$LOGS/memcheck_$mode.txt"
+    step racecheck_$mode 70 env PSEUDOSTEREO_CUDA_FILL=$mode compute-sanitizer --tool racecheck --error-exitcode 3 \
+      python benchmarks/sanitize_render.py
+    tail -2 "$LOGS/racecheck_$mode.txt"
+  done
+  step profile_pixel 45 env PSEUDOSTEREO_CUDA_FILL=pixel python benchmarks/profile_render.py
   cat "$LOGS/profile_pixel.txt"
-  step memcheck_pixel 90 env PSEUDOSTEREO_CUDA_FILL=pixel compute-sanitizer --tool memcheck --error-exitcode 3 \
-    python benchmarks/sanitize_render.py
-  tail -2 "$LOGS/memcheck_pixel.txt"
-  step racecheck_pixel 80 env PSEUDOSTEREO_CUDA_FILL=pixel compute-sanitizer --tool racecheck --error-exitcode 3 \
-    python benchmarks/sanitize_render.py
-  tail -2 "$LOGS/racecheck_pixel.txt"
-  step profile_default 60 python benchmarks/profile_render.py
-  cat "$LOGS/profile_default.txt"
 fi
 if [[ $PHASE == ncu ]]; then
   # the render kernels of one forward (splat, F fill passes) and one backward (levels, F passes, gather)

@@ -433,34 +433,50 @@ def test_cuda_64bit_offsets():
 
 CUDA_FILL_CASES = [  # (shape, kind, baseline, fill_iters, dtype)
     ((8, 3, 256, 512), "planar", 1.0, 4, torch.float32),
-    ((2, 3, 64, 96), "uniform", -1.0, 16, torch.float32),
+    ((2, 3, 64, 96), "uniform", -1.0, 16, torch.float32),  # beyond the tiles' 8 passes: the per-pass kernels
     ((3, 2, 33, 47), "half", 0.5, 1, torch.float64),
     ((2, 3, 40, 64), "nasty", 1.0, 4, torch.float16),
     ((2, 3, 40, 64), "planar", -2.5, 4, torch.bfloat16),
     ((1, 3, 7, 16384), "planar", 1.0, 4, torch.float32),
+    ((2, 1, 70, 100), "uniform", 1.0, 8, torch.float32),  # the largest tile halo
+    ((2, 3, 45, 77), "planar", 1.0, 9, torch.float32),  # the first fill_iters past the tiles
+    ((2, 3, 31, 33), "planar", 1.0, 0, torch.float32),
+    ((1, 20, 50, 70), "planar", 1.0, 4, torch.float64),  # more planes than one tile's shared memory holds
+    ((3, 5, 1, 300), "uniform", -1.0, 2, torch.float16),
+    ((2, 2, 300, 1), "uniform", 1.0, 3, torch.float32),
 ]
 
 
 @pytest.mark.cuda
+@pytest.mark.parametrize("mode", ["pixel", "tile"])
 @pytest.mark.parametrize("case", range(len(CUDA_FILL_CASES)))
-def test_cuda_per_pixel_fill_is_bitwise_the_default(case, monkeypatch):
-    """PSEUDOSTEREO_CUDA_FILL=pixel (one pixel per thread, early exits) computes exactly what the default kernels
-    compute: forward outputs and backward gradients are bitwise equal."""
+def test_cuda_fill_modes_are_bitwise_the_default(case, mode, monkeypatch):
+    """Every PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) computes exactly what the default per-pass
+    kernels compute: forward outputs and backward gradients are bitwise equal."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     shape, kind, baseline, fill_iters, dtype = CUDA_FILL_CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, device="cuda", dtype=dtype)
+    gen = torch.Generator().manual_seed(case)
+    g = torch.rand(image.shape, generator=gen).to(device="cuda", dtype=dtype)
+    gd = torch.rand(disp.shape, generator=gen).to(device="cuda", dtype=dtype)
     results = []
-    for mode in ("default", "pixel"):
-        if mode == "pixel":
-            monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "pixel")
-        else:
-            monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL", raising=False)
+    for m in ("group", mode):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", m)
         out = kernel(image, disp, baseline, fill_iters)
-        g, gd = torch.ones_like(out[0]).cumsum(-1) / shape[-1], torch.ones_like(out[1]).cumsum(-2) / shape[-2]
         grads = torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], baseline, fill_iters)
         torch.cuda.synchronize()
         results.append((*out, *grads))
     for name, a, b in zip(("rendered", "rendered_disparity", "hole", "valid", "grad_image", "grad_disparity"),
                           *results):
         torch.testing.assert_close(b, a, rtol=0, atol=0, equal_nan=True, msg=f"{name} differs")
+
+
+@pytest.mark.cuda
+def test_cuda_fill_mode_unknown_is_an_error(monkeypatch):
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "tiles")
+    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be group, pixel or tile"):
+        kernel(image, disp, 1.0, 4)

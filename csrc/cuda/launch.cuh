@@ -6,6 +6,8 @@
 #include <cstdlib>
 #include <cstring>
 
+#include <c10/util/Exception.h>
+
 namespace pseudostereo {
 
 constexpr int kThreads = 256;
@@ -16,13 +18,21 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
   return std::max<int64_t>(1, std::min<int64_t>((n + threads - 1) / threads, int64_t(1) << 20));
 }
 
-// PSEUDOSTEREO_CUDA_FILL=pixel selects the hole-filling kernels that map one pixel to a thread and leave
-// early (forward fill passes; backward levels and passes). They compute exactly what the default kernels
-// compute, but have not yet run on a GPU: the default stays until they have passed the CUDA tests and the
-// sanitizers there (docs/benchmarks.md). Read at every call, so tests can switch it.
-inline bool cuda_fill_per_pixel() {
+// PSEUDOSTEREO_CUDA_FILL selects the hole-filling kernels; all compute the same bits (tests/test_render.py):
+//   group (default): one launch per pass, each thread scans 16 pixels;
+//   pixel: one launch per pass, one pixel per thread with early exits;
+//   tile:  all passes of a 32x32 tile in one block, in shared memory (fill_tiles.cuh), for fill_iters <= 8
+//          (larger fill_iters fall back to group).
+// The variants are kept side by side until they have been timed on the same GPU (docs/benchmarks.md). Read at
+// every call, so tests can switch it.
+enum class FillMode { kGroup, kPixel, kTile };
+
+inline FillMode cuda_fill_mode() {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
-  return v != nullptr && std::strcmp(v, "pixel") == 0;
+  if (v == nullptr || *v == '\0' || std::strcmp(v, "group") == 0) return FillMode::kGroup;
+  if (std::strcmp(v, "pixel") == 0) return FillMode::kPixel;
+  if (std::strcmp(v, "tile") == 0) return FillMode::kTile;
+  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be group, pixel or tile, got '", v, "'");
 }
 
 }  // namespace pseudostereo

@@ -14,6 +14,7 @@
 
 #include <tuple>
 
+#include "cuda/fill_tiles.cuh"
 #include "cuda/launch.cuh"
 #include "render_checks.h"
 #include "render_common.h"
@@ -97,12 +98,21 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   if (N == 0) return {gimg, gdisp};
   const int F = effective_fill_iters(fill_iters, H, W);
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
-  at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
-  at::Tensor eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
-  const bool early_exit = cuda_fill_per_pixel();
-  level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(),
-                                                        eflag.data_ptr<uint8_t>(), N, H, W, F, early_exit);
-  C10_CUDA_KERNEL_LAUNCH_CHECK();
+  const FillMode mode = cuda_fill_mode();
+  // tile mode: one tile kernel for all passes (F <= kTileMaxFill) and a row gather; otherwise levels, F passes
+  // and a pixel gather
+  const bool tiles = mode == FillMode::kTile && F <= kTileMaxFill;
+  const bool early_exit = mode == FillMode::kPixel;
+  at::Tensor level, eflag, flags;
+  if (tiles) {
+    if (F > 0) flags = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  } else {
+    level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+    eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+    level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(),
+                                                          eflag.data_ptr<uint8_t>(), N, H, W, F, early_exit);
+    C10_CUDA_KERNEL_LAUNCH_CHECK();
+  }
 
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "render_backward_cuda_image", [&] {
     using img_t = scalar_t;
@@ -122,6 +132,26 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
           }
           img_acc* e_p = F > 0 ? e_img.data_ptr<img_acc>() : nullptr;
           disp_acc* ed_p = F > 0 ? e_disp.data_ptr<disp_acc>() : nullptr;
+          if (tiles) {
+            if (F > 0) {
+              const TileLaunch L = tile_launch(C, 2 * F + 1, 2,
+                                               static_cast<int>(std::max(sizeof(img_acc), sizeof(disp_acc))));
+              const int64_t n_tiles = B * ((H + kTile - 1) / kTile) * ((W + kTile - 1) / kTile);
+              fill_backward_tiles_kernel<img_t, disp_t>
+                  <<<std::min<int64_t>(n_tiles, int64_t(1) << 20), kTileThreads, L.smem, stream>>>(
+                      grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, hole.data_ptr<bool>(),
+                      flags.data_ptr<uint8_t>(), B, C, H, W, F, L.planes_per_chunk, L.slot);
+              C10_CUDA_KERNEL_LAUNCH_CHECK();
+            }
+            const int64_t rows = B * H;
+            const int threads = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
+            gather_rows_kernel<img_t, disp_t><<<std::min<int64_t>(rows, int64_t(1) << 20), threads, 0, stream>>>(
+                grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, disparity.data_ptr<disp_t>(),
+                valid.data_ptr<bool>(), F > 0 ? flags.data_ptr<uint8_t>() : nullptr, gimg.data_ptr<img_t>(),
+                gdisp.data_ptr<disp_t>(), rows, C, H, W, static_cast<float>(baseline));
+            C10_CUDA_KERNEL_LAUNCH_CHECK();
+            return;
+          }
           for (int k = F; k >= 1; --k) {
             fill_backward_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
                 grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(),

@@ -21,6 +21,7 @@
 
 #include <tuple>
 
+#include "cuda/fill_tiles.cuh"
 #include "cuda/launch.cuh"
 #include "render_checks.h"
 #include "render_common.h"
@@ -54,13 +55,13 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
       const unsigned long long key = keys[t];
       if (key == 0ull) {
         hole[r * W + t] = true;
-        level[r * W + t] = kUnfilled;
+        if (level) level[r * W + t] = kUnfilled;
         rdisp[r * W + t] = disp_t(0);
         for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = img_t(0);
       } else {
         const int64_t xs = key_source(key);
         hole[r * W + t] = false;
-        level[r * W + t] = 0;
+        if (level) level[r * W + t] = 0;
         rdisp[r * W + t] = drow[xs];
         for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = irow[c * HW + xs];
       }
@@ -151,7 +152,10 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   const int64_t N = B * H * W;
   if (N == 0) return {out, rdisp, hole, valid};
   const int F = effective_fill_iters(fill_iters, H, W);
-  at::Tensor level = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
+  const FillMode mode = cuda_fill_mode();
+  const bool tiles = mode == FillMode::kTile && F <= kTileMaxFill;  // the tiles read the hole mask, no level map
+  at::Tensor level;
+  if (!tiles) level = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
 
   // Row z-buffer in shared memory when it fits the block's opt-in limit, else in global scratch.
@@ -176,11 +180,24 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
                                             static_cast<int>(smem)));
       kernel<<<grid_rows, threads, smem, stream>>>(
           image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-          hole.data_ptr<bool>(), valid.data_ptr<bool>(), level.data_ptr<uint8_t>(),
+          hole.data_ptr<bool>(), valid.data_ptr<bool>(), tiles ? nullptr : level.data_ptr<uint8_t>(),
           use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), rows, C, H, W,
           static_cast<float>(baseline));
       C10_CUDA_KERNEL_LAUNCH_CHECK();
-      const bool per_pixel = cuda_fill_per_pixel();
+      if (tiles) {
+        if (F > 0) {
+          const TileLaunch L = tile_launch(C, F, 1, static_cast<int>(std::max(sizeof(at::opmath_type<img_t>),
+                                                                              sizeof(at::opmath_type<disp_t>))));
+          const int64_t n_tiles = B * ((H + kTile - 1) / kTile) * ((W + kTile - 1) / kTile);
+          fill_tiles_kernel<img_t, disp_t><<<std::min<int64_t>(n_tiles, int64_t(1) << 20), kTileThreads, L.smem,
+                                             stream>>>(
+              image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+              hole.data_ptr<bool>(), B, C, H, W, F, L.planes_per_chunk, L.slot);
+          C10_CUDA_KERNEL_LAUNCH_CHECK();
+        }
+        return;
+      }
+      const bool per_pixel = mode == FillMode::kPixel;
       for (int k = 1; k <= F; ++k) {
         if (per_pixel) {
           fill_pixel_pass_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
