@@ -1,0 +1,37 @@
+// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh, so that its kernels compile with g++
+// and run on the CPU: a kernel is called once per thread of one block (real std::threads), __syncthreads is a
+// std::barrier, and a launch covers the whole grid through the kernels' own grid-stride loops (gridDim = 1).
+// Used only by tests/test_cuda_tiles_emulated.py; it checks the tiles' index and halo logic and the
+// per-pixel arithmetic on machines without a GPU. Races between blocks, and timing, are the device's to test.
+#pragma once
+
+#include <atomic>
+#include <barrier>
+#include <cstdint>
+
+#define __global__
+#define __device__
+#define __forceinline__ inline
+#define __launch_bounds__(x)
+#define __shared__
+#define __align__(x)
+
+struct emu_dim3 {
+  unsigned x = 0, y = 0, z = 0;
+};
+inline thread_local emu_dim3 threadIdx;
+inline emu_dim3 blockIdx{0, 0, 0}, gridDim{1, 1, 1}, blockDim{256, 1, 1};
+inline std::barrier<>* emu_barrier = nullptr;
+inline std::atomic<int> emu_or{0};
+
+inline void __syncthreads() { emu_barrier->arrive_and_wait(); }
+
+inline int __syncthreads_or(int v) {
+  if (v) emu_or.fetch_or(1);
+  emu_barrier->arrive_and_wait();
+  const int r = emu_or.load();
+  emu_barrier->arrive_and_wait();  // everyone has read r
+  if (threadIdx.x == 0) emu_or.store(0);
+  emu_barrier->arrive_and_wait();  // reset before the next call
+  return r;
+}

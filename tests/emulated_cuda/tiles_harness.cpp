@@ -1,0 +1,83 @@
+// The tile kernels of csrc/cuda/fill_tiles.cuh, compiled for the host with shim.h and run as one block of
+// kTileThreads threads (tests/test_cuda_tiles_emulated.py).
+#include "shim.h"
+#include <torch/extension.h>
+#include <thread>
+#include <vector>
+#include "cuda/fill_tiles.cuh"
+namespace pseudostereo {
+// the block's dynamic shared memory (fill_tiles.cuh declares it extern in each kernel)
+alignas(16) unsigned char tile_smem[64 * 1024];
+}  // namespace pseudostereo
+using namespace pseudostereo;
+
+// Runs f once on each of `threads` threads, with a barrier for __syncthreads.
+template <typename F>
+void run_block(int threads, F f) {
+  std::barrier<> bar(threads);
+  emu_barrier = &bar;
+  std::vector<std::thread> ts;
+  for (int t = 0; t < threads; ++t) ts.emplace_back([&, t] { threadIdx.x = t; f(); });
+  for (auto& t : ts) t.join();
+}
+
+// Forward fill: out and rdisp hold the splat (render with fill_iters=0) and are filled in place.
+void fill_fwd(at::Tensor image, at::Tensor disp, at::Tensor out, at::Tensor rdisp, at::Tensor hole, int64_t F) {
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      const TileLaunch L = tile_launch(C, F, 1, std::max(sizeof(at::opmath_type<img_t>), sizeof(at::opmath_type<disp_t>)));
+      TORCH_CHECK(L.smem <= sizeof(tile_smem), "tile needs ", L.smem, " bytes of shared memory");
+      run_block(kTileThreads, [&] {
+        fill_tiles_kernel<img_t, disp_t>(image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(),
+                                         rdisp.data_ptr<disp_t>(), hole.data_ptr<bool>(), B, C, H, W, F,
+                                         L.planes_per_chunk, L.slot);
+      });
+    });
+  });
+}
+
+// Backward: the tile kernel, then the row gather. Returns (grad_image, grad_disparity).
+std::vector<at::Tensor> fill_bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole, at::Tensor valid,
+                                 double baseline, int64_t F) {
+  const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
+  at::Tensor gimg = at::empty_like(grad), gdisp = at::empty_like(grad_d);
+  // 77: not written
+  at::Tensor flags = at::full({B, 1, H, W}, 77, hole.options().dtype(at::kByte));
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    using ia = at::opmath_type<img_t>;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      using da = at::opmath_type<disp_t>;
+      // NaN where not written: a read of an unwritten extra gradient shows in the result
+      at::Tensor e = at::full({B, C, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
+      at::Tensor ed = at::full({B, 1, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<da>::value));
+      if (F > 0) {
+        const TileLaunch L = tile_launch(C, 2 * F + 1, 2, std::max(sizeof(ia), sizeof(da)));
+        TORCH_CHECK(L.smem <= sizeof(tile_smem), "tile needs ", L.smem, " bytes of shared memory");
+        run_block(kTileThreads, [&] {
+          fill_backward_tiles_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(),
+                                                    e.data_ptr<ia>(), ed.data_ptr<da>(), hole.data_ptr<bool>(),
+                                                    flags.data_ptr<uint8_t>(), B, C, H, W, F, L.planes_per_chunk,
+                                                    L.slot);
+        });
+        TORCH_CHECK(!(flags == 77).any().item<bool>(), "flags not all written");
+      }
+      run_block(kTileThreads, [&] {
+        gather_rows_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e.data_ptr<ia>(),
+                                          ed.data_ptr<da>(), disp.data_ptr<disp_t>(), valid.data_ptr<bool>(),
+                                          F > 0 ? flags.data_ptr<uint8_t>() : nullptr, gimg.data_ptr<img_t>(),
+                                          gdisp.data_ptr<disp_t>(), B * H, C, H, W, static_cast<float>(baseline));
+      });
+    });
+  });
+  return {gimg, gdisp};
+}
+
+PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  m.def("fill_fwd", &fill_fwd);
+  m.def("fill_bwd", &fill_bwd);
+}

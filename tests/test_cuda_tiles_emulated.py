@@ -1,0 +1,80 @@
+"""The CUDA tile kernels of the hole filling (csrc/cuda/fill_tiles.cuh), compiled for the host and run on the CPU.
+
+tests/emulated_cuda/shim.h stands in for the few CUDA features they use (one block of real threads, a barrier for
+__syncthreads), so their halo and index logic and their per-pixel arithmetic are checked on every machine, against
+the CPU kernel, bitwise. The device itself (races between blocks, timing) is tested by the CUDA cases of
+test_render.py on a GPU.
+"""
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+
+from pseudostereo import ops
+from pseudostereo.testing import random_render_inputs
+
+ROOT = Path(__file__).resolve().parents[1]
+
+pytestmark = pytest.mark.skipif(not ops.HAS_EXTENSION, reason="pseudostereo._C is not built")
+
+CASES = [  # (shape, kind, baseline, fill_iters, dtype)
+    ((2, 3, 64, 96), "planar", 1.0, 4, torch.float32),
+    ((2, 3, 64, 96), "uniform", -1.0, 8, torch.float32),  # the largest halo of the tiles
+    ((3, 2, 33, 47), "half", 0.5, 1, torch.float64),
+    ((2, 3, 40, 64), "nasty", 1.0, 4, torch.float16),
+    ((2, 3, 40, 64), "planar", -2.5, 4, torch.bfloat16),
+    ((2, 1, 70, 100), "uniform", 1.0, 8, torch.float32),
+    ((1, 20, 50, 70), "planar", 1.0, 4, torch.float64),  # planes processed in several chunks
+    ((3, 5, 1, 300), "uniform", -1.0, 2, torch.float16),
+    ((2, 2, 300, 1), "uniform", 1.0, 3, torch.float32),
+    ((2, 3, 31, 33), "planar", 1.0, 0, torch.float32),  # no filling: the row gather alone
+    ((1, 3, 80, 90), "uniform", 1.0, 3, torch.float32),
+]
+
+
+@pytest.fixture(scope="module")
+def harness(tmp_path_factory):
+    if shutil.which("ninja") is None and shutil.which("c++") is None:
+        pytest.skip("no C++ toolchain to build the emulation")
+    from torch.utils.cpp_extension import load
+
+    build = tmp_path_factory.mktemp("tiles_emulated")
+    return load(
+        "pseudostereo_tiles_emulated",
+        [str(ROOT / "tests" / "emulated_cuda" / "tiles_harness.cpp")],
+        extra_include_paths=[str(ROOT / "csrc"), str(ROOT / "tests" / "emulated_cuda")],
+        extra_cflags=["-O1", "-std=c++20", "-ffp-contract=off"],
+        build_directory=str(build),
+        verbose=False,
+    )
+
+
+def assert_bitwise(a, b, name):
+    assert a.dtype == b.dtype and a.shape == b.shape, name
+    assert torch.equal(a.isnan(), b.isnan()), f"{name}: NaNs differ"
+    assert torch.equal(a.nan_to_num(0.0), b.nan_to_num(0.0)), (
+        f"{name}: {(a.double() - b.double()).abs().nan_to_num(0.0).gt(0).sum().item()} values differ")
+
+
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_tile_kernels_match_cpu_kernel(harness, case):
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    out, rdisp, hole, valid = [t.clone() for t in torch.ops.pseudostereo.render(image, disp, baseline, 0)]
+    if fill_iters > 0:
+        assert hole.any(), "a case without holes tests nothing"
+        harness.fill_fwd(image, disp, out, rdisp, hole, fill_iters)
+    assert_bitwise(out, ref[0], "rendered")
+    assert_bitwise(rdisp, ref[1], "rendered_disparity")
+
+    gen = torch.Generator().manual_seed(case)
+    g = torch.rand(image.shape, generator=gen).to(dtype)
+    gd = torch.rand(disp.shape, generator=gen).to(dtype)
+    gref = torch.ops.pseudostereo.render_backward(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
+    gemu = harness.fill_bwd(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
+    assert_bitwise(gemu[0], gref[0], "grad_image")
+    assert_bitwise(gemu[1], gref[1], "grad_disparity")
