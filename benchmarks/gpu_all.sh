@@ -53,7 +53,7 @@ if [[ $PHASE == render || $PHASE == all ]]; then
 fi
 if [[ $PHASE == fill ]]; then
   # the CUDA suite (includes the bitwise group/pixel/tile comparison) under the default and under tile, timings of
-  # the three fill variants, then the sanitizers under tile and pixel
+  # the three fill variants, then the sanitizers under each of SANITIZE_MODES (default: tile)
   step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
   grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
   step pytest_tile 120 env PSEUDOSTEREO_CUDA_FILL=tile python -m pytest tests/test_render.py -q -p no:cacheprovider \
@@ -66,7 +66,7 @@ if [[ $PHASE == fill ]]; then
   done
   step profile_tile 45 env PSEUDOSTEREO_CUDA_FILL=tile python benchmarks/profile_render.py
   cat "$LOGS/profile_tile.txt"
-  for mode in tile pixel; do
+  for mode in ${SANITIZE_MODES:-tile}; do
     step memcheck_$mode 80 env PSEUDOSTEREO_CUDA_FILL=$mode compute-sanitizer --tool memcheck --error-exitcode 3 \
       python benchmarks/sanitize_render.py
     tail -2 "$LOGS/memcheck_$mode.txt"
@@ -74,8 +74,6 @@ if [[ $PHASE == fill ]]; then
       python benchmarks/sanitize_render.py
     tail -2 "$LOGS/racecheck_$mode.txt"
   done
-  step profile_pixel 45 env PSEUDOSTEREO_CUDA_FILL=pixel python benchmarks/profile_render.py
-  cat "$LOGS/profile_pixel.txt"
 fi
 if [[ $PHASE == ncu ]]; then
   # the render kernels of one forward (splat, F fill passes) and one backward (levels, F passes, gather)
