@@ -6,7 +6,8 @@ For each model and precision (fp32, bf16 autocast) it measures, at the paper's t
 * ``fwd_ms``: eval-mode forward under ``torch.no_grad`` (median over ``--iters`` after ``--warmup``);
 * ``fwd_bwd_ms``: train-mode forward + backward of the sum of the mean of every prediction (median);
 * ``peak_mem_gib``: peak allocated memory during forward + backward. CUDA: ``torch.cuda.max_memory_allocated``
-  after a reset. CPU (``--cpu-peak``, one extra pass): the bytes live before the pass (parameters, buffers,
+  over the timed steps, reset after the warm-up steps (``peak_warmup_gib``: the warm-up's own peak, which
+  includes cuDNN's autotuning trials under ``cudnn.benchmark``). CPU (``--cpu-peak``, one extra pass): the bytes live before the pass (parameters, buffers,
   inputs) plus the peak of the running sum of the allocations and frees that ``torch.profiler`` records in
   the pass (CPU has no allocator counter); otherwise null;
 * ``saved_gib``: bytes of the distinct tensors autograd saves for backward in one train-mode forward
@@ -208,9 +209,16 @@ def bench_one(name, kwargs, args, device, precision):
         row["fwd_ms"] = statistics.median(timer(fwd, args.warmup, args.iters))
         model.train()
         if device.type == "cuda":
+            # the warm-up steps apart: with cudnn.benchmark, the first backward tries algorithms with large
+            # trial workspaces, which would set a peak that no later step reaches
             torch.cuda.synchronize()
             torch.cuda.reset_peak_memory_stats()
-        row["fwd_bwd_ms"] = statistics.median(timer(fwd_bwd, args.warmup, args.iters))
+            for _ in range(max(1, args.warmup)):
+                fwd_bwd()
+            torch.cuda.synchronize()
+            row["peak_warmup_gib"] = torch.cuda.max_memory_allocated() / 2**30
+            torch.cuda.reset_peak_memory_stats()
+        row["fwd_bwd_ms"] = statistics.median(timer(fwd_bwd, 0 if device.type == "cuda" else args.warmup, args.iters))
         if device.type == "cuda":
             row["peak_mem_gib"] = torch.cuda.max_memory_allocated() / 2**30
         elif args.cpu_peak:
@@ -361,7 +369,8 @@ def main(argv=None):
             fmt = lambda v, f: (f % v) if isinstance(v, (int, float)) else "-"  # noqa: E731
             print(f"{name:<28}{prec:<6}{row['params'] / 1e6:>11.3f}{fmt(row.get('fwd_ms'), '%.1f'):>10}"
                   f"{fmt(row.get('fwd_bwd_ms'), '%.1f'):>12}{fmt(row.get('peak_mem_gib'), '%.2f'):>10}"
-                  f"{fmt(row.get('saved_gib'), '%.2f'):>11}  {row['status']}",
+                  f"{fmt(row.get('saved_gib'), '%.2f'):>11}  {row['status']}"
+                  + (f" (warm-up peak {row['peak_warmup_gib']:.2f} GiB)" if row.get("peak_warmup_gib") else ""),
                   flush=True)
             save({"environment": env, "args": vars(args), "rows": rows, "nan_check": nan, "partial": True})
     speedups = {}

@@ -30,6 +30,8 @@ constexpr int kTile = 32;           // tile edge (pixels)
 constexpr int kTileThreads = 256;   // threads of a tile block
 constexpr int kTileMaxFill = 8;     // larger fill_iters use the per-pass kernels (the halo grows with F)
 constexpr uint8_t kOutside = 254;   // region pixel outside the image (levels in a tile are <= kTileMaxFill)
+constexpr int kLoadBatch = 16;      // global loads a thread issues before it stores any of them
+constexpr int kGatherGroup = 4;     // channels the row gather loads at once
 // Each thread owns region pixels threadIdx.x + j * kTileThreads; its per-pass decisions fit one 32-bit mask.
 static_assert((kTile + 2 * (2 * kTileMaxFill + 1)) * (kTile + 2 * (2 * kTileMaxFill + 1)) <= 32 * kTileThreads,
               "region too large for one mask bit per owned pixel");
@@ -78,14 +80,31 @@ __device__ __forceinline__ uint32_t region_neighbours(const uint8_t* lev, int RH
 __device__ __forceinline__ bool load_region_levels(const TileRegion& R, const bool* hole_plane, int64_t H, int64_t W,
                                                    uint8_t* lev, int grow) {
   int any = 0;
-  for (int i = threadIdx.x; i < R.RR; i += kTileThreads) {
-    const int ry = i / R.RW, rx = i - ry * R.RW;
-    uint8_t l = kOutside;
-    if (R.in_image(ry, rx, H, W)) {
-      l = hole_plane[R.offset(ry, rx, W)] ? kUnfilled : uint8_t(0);
-      if (l != 0 && R.in_tile(ry, rx, grow)) any = 1;
+  // kLoadBatch independent loads in flight per thread before the first store (a load followed at once by its
+  // store would wait for memory once per pixel)
+  for (int base = threadIdx.x; base < R.RR; base += kLoadBatch * kTileThreads) {
+    bool h[kLoadBatch];
+    PS_UNROLL
+    for (int u = 0; u < kLoadBatch; ++u) {
+      const int i = base + u * kTileThreads;
+      h[u] = false;
+      if (i < R.RR) {
+        const int ry = i / R.RW, rx = i - ry * R.RW;
+        if (R.in_image(ry, rx, H, W)) h[u] = hole_plane[R.offset(ry, rx, W)];
+      }
     }
-    lev[i] = l;
+    PS_UNROLL
+    for (int u = 0; u < kLoadBatch; ++u) {
+      const int i = base + u * kTileThreads;
+      if (i >= R.RR) break;
+      const int ry = i / R.RW, rx = i - ry * R.RW;
+      uint8_t l = kOutside;
+      if (R.in_image(ry, rx, H, W)) {
+        l = h[u] ? kUnfilled : uint8_t(0);
+        if (l != 0 && R.in_tile(ry, rx, grow)) any = 1;
+      }
+      lev[i] = l;
+    }
   }
   return __syncthreads_or(any) != 0;
 }
@@ -111,6 +130,50 @@ __device__ __forceinline__ void region_level_passes(const TileRegion& R, uint8_t
 template <typename T>
 __device__ __forceinline__ at::opmath_type<T>* plane_slots(unsigned char* vals, int j, int RR, int slot) {
   return reinterpret_cast<at::opmath_type<T>*>(vals + static_cast<size_t>(j) * RR * slot);
+}
+
+// Slots of planes [j, j + n) of the chunk from n consecutive planes of `src` (plane stride HW), at the region
+// pixels whose level satisfies pred; kLoadBatch loads in flight per thread.
+template <typename T, typename Pred>
+__device__ __forceinline__ void load_planes(unsigned char* vals, int j, int n, int slot, const T* src, int64_t HW,
+                                            const TileRegion& R, int64_t W, const uint8_t* lev, Pred pred) {
+  using acc_t = at::opmath_type<T>;
+  const int total = n * R.RR;
+  for (int base = threadIdx.x; base < total; base += kLoadBatch * kTileThreads) {
+    T v[kLoadBatch];
+    bool ok[kLoadBatch];
+    PS_UNROLL
+    for (int u = 0; u < kLoadBatch; ++u) {
+      const int idx = base + u * kTileThreads;
+      ok[u] = false;
+      if (idx < total) {
+        const int pj = idx / R.RR, i = idx - pj * R.RR;
+        if (pred(lev[i])) {
+          const int ry = i / R.RW, rx = i - ry * R.RW;
+          v[u] = src[pj * HW + R.offset(ry, rx, W)];
+          ok[u] = true;
+        }
+      }
+    }
+    PS_UNROLL
+    for (int u = 0; u < kLoadBatch; ++u) {
+      if (!ok[u]) continue;
+      const int idx = base + u * kTileThreads;
+      const int pj = idx / R.RR, i = idx - pj * R.RR;
+      plane_slots<T>(vals, j + pj, R.RR, slot)[i] = static_cast<acc_t>(v[u]);
+    }
+  }
+}
+
+// Planes [j0, j0 + np) of C image planes followed by the disparity plane: the image part from img (plane c at
+// img + c * HW), the disparity part from dsp.
+template <typename img_t, typename disp_t, typename Pred>
+__device__ __forceinline__ void load_chunk(unsigned char* vals, int64_t j0, int np, int slot, int64_t C,
+                                           const img_t* img, const disp_t* dsp, int64_t HW, const TileRegion& R,
+                                           int64_t W, const uint8_t* lev, Pred pred) {
+  const int n_img = static_cast<int>(C - j0 < np ? (C - j0 > 0 ? C - j0 : 0) : np);
+  if (n_img > 0) load_planes<img_t>(vals, 0, n_img, slot, img + j0 * HW, HW, R, W, lev, pred);
+  if (n_img < np) load_planes<disp_t>(vals, n_img, 1, slot, dsp, HW, R, W, lev, pred);
 }
 
 // ---- forward ----
@@ -143,18 +206,8 @@ __global__ void __launch_bounds__(kTileThreads)
     for (int64_t j0 = 0; j0 < C + 1; j0 += planes_per_chunk) {
       const int np = static_cast<int>(C + 1 - j0 < planes_per_chunk ? C + 1 - j0 : planes_per_chunk);
       // landed pixels: the splat's values
-      for (int i = threadIdx.x; i < R.RR; i += kTileThreads) {
-        if (lev[i] != 0) continue;
-        const int ry = i / R.RW, rx = i - ry * R.RW;
-        const int64_t g = R.offset(ry, rx, W);
-        for (int j = 0; j < np; ++j) {
-          const int64_t c = j0 + j;
-          if (c < C)
-            plane_slots<img_t>(vals, j, R.RR, slot)[i] = static_cast<at::opmath_type<img_t>>(out[(R.b * C + c) * HW + g]);
-          else
-            plane_slots<disp_t>(vals, j, R.RR, slot)[i] = static_cast<at::opmath_type<disp_t>>(rdisp[R.b * HW + g]);
-        }
-      }
+      load_chunk<img_t, disp_t>(vals, j0, np, slot, C, out + R.b * C * HW, rdisp + R.b * HW, HW, R, W, lev,
+                                [](uint8_t l) { return l == 0; });
       __syncthreads();
       for (int k = 1; k <= F; ++k) {  // pass k writes level-k slots and reads level < k slots only
         for (int i = threadIdx.x; i < R.RR; i += kTileThreads) {
@@ -265,19 +318,8 @@ __global__ void __launch_bounds__(kTileThreads)
     for (int64_t j0 = 0; j0 < C + 1; j0 += planes_per_chunk) {
       const int np = static_cast<int>(C + 1 - j0 < planes_per_chunk ? C + 1 - j0 : planes_per_chunk);
       // filled pixels: their own gradient
-      for (int i = threadIdx.x; i < R.RR; i += kTileThreads) {
-        const uint8_t l = lev[i];
-        if (l < 1 || l > F) continue;
-        const int ry = i / R.RW, rx = i - ry * R.RW;
-        const int64_t g = R.offset(ry, rx, W);
-        for (int j = 0; j < np; ++j) {
-          const int64_t c = j0 + j;
-          if (c < C)
-            plane_slots<img_t>(vals, j, R.RR, slot)[i] = static_cast<at::opmath_type<img_t>>(grad[(R.b * C + c) * HW + g]);
-          else
-            plane_slots<disp_t>(vals, j, R.RR, slot)[i] = static_cast<at::opmath_type<disp_t>>(grad_d[R.b * HW + g]);
-        }
-      }
+      load_chunk<img_t, disp_t>(vals, j0, np, slot, C, grad + R.b * C * HW, grad_d + R.b * HW, HW, R, W, lev,
+                                [F](uint8_t l) { return l >= 1 && l <= F; });
       __syncthreads();
       for (int k = F; k >= 1; --k) {  // pass k writes level-(k-1) slots and reads level-k slots only
         const uint8_t lk = static_cast<uint8_t>(k);
@@ -331,28 +373,47 @@ __global__ void gather_rows_kernel(const img_t* __restrict__ grad, const disp_t*
     const int64_t b = r / H, y = r - b * H;
     for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
       const int64_t i = r * W + x;
-      const int64_t t = valid[i] ? target_column(x, baseline, static_cast<float>(disp[i]), W) : -1;
+      const bool v = valid[i];
+      const float d = static_cast<float>(disp[i]);
+      const uint8_t fp = flags != nullptr ? flags[i] : uint8_t(0);
+      const int64_t t = v ? target_column(x, baseline, d, W) : -1;
       const bool won = t >= 0;
+      const bool fallback = (fp & kFallback) != 0;
+      const int64_t p = y * W + x, q = y * W + (won ? t : x);
       const bool ext = won && flags != nullptr && (flags[r * W + t] & kHasExtra);
-      const bool fallback = flags != nullptr && (flags[i] & kFallback);
-      const int64_t p = y * W + x, q = y * W + t;
-      for (int64_t c = 0; c < C; ++c) {
-        const int64_t base = (b * C + c) * HW;
-        ia s = ia(0);
-        if (won) {
-          s = static_cast<ia>(grad[base + q]);
-          if (ext) s += extra[base + q];
+      // all loads of a pixel are issued before its arithmetic (channels in groups of kGatherGroup)
+      const int64_t bd = b * HW;
+      const da gdq = won ? static_cast<da>(grad_d[bd + q]) : da(0);
+      const da gdp = fallback ? static_cast<da>(grad_d[bd + p]) : da(0);
+      for (int64_t c0 = 0; c0 < C; c0 += kGatherGroup) {
+        ia gq[kGatherGroup], gp[kGatherGroup], eq[kGatherGroup];
+        PS_UNROLL
+        for (int u = 0; u < kGatherGroup; ++u) {
+          const int64_t base = (b * C + c0 + u) * HW;
+          const bool in = c0 + u < C;
+          gq[u] = in && won ? static_cast<ia>(grad[base + q]) : ia(0);
+          gp[u] = in && fallback ? static_cast<ia>(grad[base + p]) : ia(0);
+          eq[u] = in && ext ? extra[base + q] : ia(0);
         }
-        if (fallback) s += static_cast<ia>(grad[base + p]);
-        gimg[base + p] = static_cast<img_t>(s);
+        PS_UNROLL
+        for (int u = 0; u < kGatherGroup; ++u) {
+          if (c0 + u >= C) break;
+          ia s = ia(0);  // render_common.h's gather_backward_pixel, in its order
+          if (won) {
+            s = gq[u];
+            if (ext) s += eq[u];
+          }
+          if (fallback) s += gp[u];
+          gimg[(b * C + c0 + u) * HW + p] = static_cast<img_t>(s);
+        }
       }
       da s = da(0);
       if (won) {
-        s = static_cast<da>(grad_d[b * HW + q]);
-        if (ext) s += extra_d[b * HW + q];
+        s = gdq;
+        if (ext) s += extra_d[bd + q];
       }
-      if (fallback) s += static_cast<da>(grad_d[b * HW + p]);
-      gdisp[b * HW + p] = static_cast<disp_t>(s);
+      if (fallback) s += gdp;
+      gdisp[bd + p] = static_cast<disp_t>(s);
     }
   }
 }

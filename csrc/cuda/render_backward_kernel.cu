@@ -102,7 +102,7 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   // tile mode: one tile kernel for all passes (F <= kTileMaxFill) and a row gather; otherwise levels, F passes
   // and a pixel gather
   const bool tiles = mode == FillMode::kTile && F <= kTileMaxFill;
-  const bool early_exit = mode == FillMode::kPixel;
+  const bool early_exit = mode != FillMode::kGroup;  // tile mode beyond kTileMaxFill passes: per pixel
   at::Tensor level, eflag, flags;
   if (tiles) {
     if (F > 0) flags = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));

@@ -197,7 +197,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
         }
         return;
       }
-      const bool per_pixel = mode == FillMode::kPixel;
+      const bool per_pixel = mode != FillMode::kGroup;  // tile mode beyond kTileMaxFill passes: per pixel
       for (int k = 1; k <= F; ++k) {
         if (per_pixel) {
           fill_pixel_pass_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
