@@ -53,10 +53,10 @@ if [[ $PHASE == render || $PHASE == all ]]; then
 fi
 if [[ $PHASE == fill ]]; then
   # the CUDA suite (default tile; includes the bitwise group/pixel/tile comparison), timings of
-  # the three fill variants, then the sanitizers under each of SANITIZE_MODES (default: tile)
+  # the fill variants in BENCH_MODES (default: all three), then the sanitizers under each of SANITIZE_MODES (default: tile)
   step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
   grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
-  for mode in tile group pixel; do
+  for mode in ${BENCH_MODES:-tile group pixel}; do
     step bench_render_$mode 90 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/bench_render.py --device cuda \
       --json "$LOGS/bench_render_$mode.json"
     tail -7 "$LOGS/bench_render_$mode.txt"
