@@ -180,7 +180,7 @@ def main(argv=None):
     env = dict(torch=torch.__version__, cuda=torch.version.cuda, python=platform.python_version(),
                cpu=platform.processor() or platform.machine(), threads=args.threads, fill_iters=args.fill_iters,
                pseudostereo=pseudostereo.__version__,
-               cuda_fill=os.environ.get("PSEUDOSTEREO_CUDA_FILL") or "tile")  # csrc/cuda/launch.cuh
+               cuda_fill=os.environ.get("PSEUDOSTEREO_CUDA_FILL") or "pixel")  # csrc/cuda/launch.cuh
     results = {"env": env, "devices": {}}
     for device in devices:
         names = args.shapes.split(",") if args.shapes else (["train", "kitti", "large"] if device == "cuda" else ["train", "kitti"])

@@ -478,5 +478,5 @@ def test_cuda_fill_mode_unknown_is_an_error(monkeypatch):
         pytest.skip("no CUDA device")
     image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "tiles")
-    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be tile, pixel or group"):
+    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be pixel, tile or group"):
         kernel(image, disp, 1.0, 4)

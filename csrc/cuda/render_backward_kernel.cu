@@ -4,6 +4,8 @@
 //      it also clears the flags of written extra-gradients.
 //   2. fill_backward_kernel (k = F..1): transposed hole filling into an fp32/fp64 scratch buffer.
 //   3. gather_backward_kernel: each winning source pixel gathers the gradient of its target.
+// With PSEUDOSTEREO_CUDA_FILL=tile (launch.cuh), fill_backward_tiles_kernel replaces 1-2 and gather_rows_kernel
+// replaces 3 (fill_tiles.cuh); the results are bitwise the same.
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <ATen/OpMathType.h>
@@ -23,7 +25,7 @@ namespace pseudostereo {
 namespace {
 
 // Levels from the hole mask; also clears the flags of written extra-gradients (saves a memset launch).
-// early_exit (PSEUDOSTEREO_CUDA_FILL=pixel, launch.cuh): a landed pixel is written without the index divisions.
+// early_exit (every mode but group, launch.cuh): a landed pixel is written without the index divisions.
 __global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ level, uint8_t* __restrict__ eflag,
                              int64_t N, int64_t H, int64_t W, int F, bool early_exit) {
   const int64_t HW = H * W;

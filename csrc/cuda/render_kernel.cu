@@ -6,10 +6,12 @@
 //      their key into it, then the block resolves every target (gathers the winner's channels and
 //      disparity), writes hole/valid and the initial level map (0 landed, kUnfilled hole). No global atomics,
 //      no memset.
-//   2. fill_pass_kernel (k = 1..F): an unfilled pixel with a neighbour of level < k takes their mean and
-//      becomes level k. The level map is updated in place: a neighbour written in the same pass reads as
-//      kUnfilled or k, never < k, so the result does not depend on timing. The last pass copies the source
-//      into pixels that are still unfilled.
+//   2. the hole filling, one of three variants (PSEUDOSTEREO_CUDA_FILL, launch.cuh; bitwise the same):
+//      fill_pixel_pass_kernel (default) or fill_pass_kernel, one launch per pass k = 1..F: an unfilled pixel
+//      with a neighbour of level < k takes their mean and becomes level k. The level map is updated in place:
+//      a neighbour written in the same pass reads as kUnfilled or k, never < k, so the result does not depend
+//      on timing. The last pass copies the source into pixels that are still unfilled.
+//      fill_tiles_kernel (fill_tiles.cuh): all passes of a tile in shared memory, from the hole mask.
 // The backward is in render_backward_kernel.cu (a second translation unit, so the two compile in parallel).
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
@@ -124,8 +126,8 @@ __global__ void fill_pass_kernel(const img_t* __restrict__ image, const disp_t* 
   }
 }
 
-// One fill pass, one pixel per thread (PSEUDOSTEREO_CUDA_FILL=pixel; not yet measured on a GPU, see
-// docs/benchmarks.md). The pass above gives each thread 16 pixels, which it fills one after the other, each
+// One fill pass, one pixel per thread (PSEUDOSTEREO_CUDA_FILL=pixel, the default; docs/benchmarks.md has the
+// timings of the variants). The pass above gives each thread 16 pixels, which it fills one after the other, each
 // after a chain of dependent loads, so a thread in a run of 16 holes sets the pass's duration. Here a thread
 // reads its own level byte and leaves unless the pixel is unfilled; the per-pixel work is the same.
 template <typename img_t, typename disp_t>
