@@ -7,9 +7,10 @@ For each model and precision (fp32, bf16 autocast) it measures, at the paper's t
 * ``fwd_bwd_ms``: train-mode forward + backward of the sum of the mean of every prediction (median);
 * ``peak_mem_gib``: peak allocated memory during forward + backward. CUDA: ``torch.cuda.max_memory_allocated``
   over the timed steps, reset after the warm-up steps (``peak_warmup_gib``: the warm-up's own peak, which
-  includes cuDNN's autotuning trials under ``cudnn.benchmark``). CPU (``--cpu-peak``, one extra pass): the bytes live before the pass (parameters, buffers,
-  inputs) plus the peak of the running sum of the allocations and frees that ``torch.profiler`` records in
-  the pass (CPU has no allocator counter); otherwise null;
+  includes cuDNN's autotuning trials under ``cudnn.benchmark``). CPU (``--cpu-peak``, one extra pass): the
+  bytes live before the pass (parameters, buffers, inputs) plus the peak of the running sum of the
+  allocations and frees that ``torch.profiler`` records in the pass (CPU has no allocator counter);
+  otherwise null;
 * ``saved_gib``: bytes of the distinct tensors autograd saves for backward in one train-mode forward
   (``torch.autograd.graph.saved_tensors_hooks``), on any device: the activation memory of training, a
   lower bound of the peak (parameters, gradients, optimiser state and temporaries come on top).
@@ -218,7 +219,8 @@ def bench_one(name, kwargs, args, device, precision):
             torch.cuda.synchronize()
             row["peak_warmup_gib"] = torch.cuda.max_memory_allocated() / 2**30
             torch.cuda.reset_peak_memory_stats()
-        row["fwd_bwd_ms"] = statistics.median(timer(fwd_bwd, 0 if device.type == "cuda" else args.warmup, args.iters))
+        warmup = 0 if device.type == "cuda" else args.warmup  # CUDA: done above
+        row["fwd_bwd_ms"] = statistics.median(timer(fwd_bwd, warmup, args.iters))
         if device.type == "cuda":
             row["peak_mem_gib"] = torch.cuda.max_memory_allocated() / 2**30
         elif args.cpu_peak:

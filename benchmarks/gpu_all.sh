@@ -73,8 +73,8 @@ if [[ $PHASE == fill ]]; then
   done
 fi
 if [[ $PHASE == ncu ]]; then
-  # the render kernels of one forward (splat, F fill passes) and one backward (levels, F passes, gather)
-  step ncu 240 ncu --clock-control none --kernel-name-base function -k 'regex:splat_rows|fill_pass|level_kernel|fill_backward|gather_backward' \
+  # the render kernels of one forward and one backward, in the fill variant PSEUDOSTEREO_CUDA_FILL selects
+  step ncu 240 ncu --clock-control none --kernel-name-base function -k 'regex:splat_rows|fill_pass|fill_pixel_pass|level_kernel|fill_backward|gather_backward|fill_tiles|gather_rows' \
     -c 16 --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
     --section SchedulerStats --section MemoryWorkloadAnalysis python benchmarks/profile_render.py --once
   grep -a -E "^  [a-z_]+.*\(|Duration|Compute \(SM\) Throughput|Memory Throughput|Achieved Occupancy|Warp Cycles Per Issued|Registers Per" \

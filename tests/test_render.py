@@ -450,9 +450,9 @@ CUDA_FILL_CASES = [  # (shape, kind, baseline, fill_iters, dtype)
 @pytest.mark.cuda
 @pytest.mark.parametrize("mode", ["pixel", "tile"])
 @pytest.mark.parametrize("case", range(len(CUDA_FILL_CASES)))
-def test_cuda_fill_modes_are_bitwise_the_default(case, mode, monkeypatch):
-    """Every PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) computes exactly what the default per-pass
-    kernels compute: forward outputs and backward gradients are bitwise equal."""
+def test_cuda_fill_modes_are_bitwise_group(case, mode, monkeypatch):
+    """Every PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) computes exactly what the first per-pass
+    kernels (group) compute: forward outputs and backward gradients are bitwise equal."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     shape, kind, baseline, fill_iters, dtype = CUDA_FILL_CASES[case]

@@ -178,6 +178,35 @@ __device__ __forceinline__ void load_chunk(unsigned char* vals, int64_t j0, int 
 
 // ---- forward ----
 
+// Writes the tile's holes of planes [j, j + n) of the chunk to n consecutive planes of dst: the filled value,
+// or the source pixel (src) where the hole is still unfilled. The source loads go kLoadBatch at a time, as in
+// load_planes (a tile can be all unfilled holes, as at the image border a wide shift leaves empty).
+template <typename T>
+__device__ __forceinline__ void store_holes(unsigned char* vals, int j, int n, int slot, T* dst, const T* src,
+                                            int64_t HW, const TileRegion& R, int64_t W, const uint8_t* lev) {
+  const int total = n * R.RR;
+  for (int base = threadIdx.x; base < total; base += kLoadBatch * kTileThreads) {
+    T v[kLoadBatch];
+    int64_t at[kLoadBatch];  // -1: nothing to write
+    PS_UNROLL
+    for (int u = 0; u < kLoadBatch; ++u) {
+      const int idx = base + u * kTileThreads;
+      at[u] = -1;
+      if (idx >= total) continue;
+      const int pj = idx / R.RR, i = idx - pj * R.RR;
+      const uint8_t l = lev[i];
+      if (l == 0 || l == kOutside) continue;
+      const int ry = i / R.RW, rx = i - ry * R.RW;
+      if (!R.in_tile(ry, rx, 0)) continue;
+      at[u] = pj * HW + R.offset(ry, rx, W);
+      v[u] = l == kUnfilled ? src[at[u]] : static_cast<T>(plane_slots<T>(vals, j + pj, R.RR, slot)[i]);
+    }
+    PS_UNROLL
+    for (int u = 0; u < kLoadBatch; ++u)
+      if (at[u] >= 0) dst[at[u]] = v[u];
+  }
+}
+
 template <typename T>
 __device__ __forceinline__ void tile_fill_mean(at::opmath_type<T>* v, int i, int RW, uint32_t m) {
   using acc_t = at::opmath_type<T>;
@@ -224,23 +253,11 @@ __global__ void __launch_bounds__(kTileThreads)
         __syncthreads();
       }
       // the tile's holes: the filled value, or the source pixel where still unfilled
-      for (int i = threadIdx.x; i < R.RR; i += kTileThreads) {
-        const uint8_t l = lev[i];
-        if (l == 0 || l == kOutside) continue;
-        const int ry = i / R.RW, rx = i - ry * R.RW;
-        if (!R.in_tile(ry, rx, 0)) continue;
-        const int64_t g = R.offset(ry, rx, W);
-        for (int j = 0; j < np; ++j) {
-          const int64_t c = j0 + j;
-          if (c < C) {
-            const int64_t o = (R.b * C + c) * HW + g;
-            out[o] = l == kUnfilled ? image[o] : static_cast<img_t>(plane_slots<img_t>(vals, j, R.RR, slot)[i]);
-          } else {
-            const int64_t o = R.b * HW + g;
-            rdisp[o] = l == kUnfilled ? disp[o] : static_cast<disp_t>(plane_slots<disp_t>(vals, j, R.RR, slot)[i]);
-          }
-        }
-      }
+      const int n_img = static_cast<int>(C - j0 < np ? (C - j0 > 0 ? C - j0 : 0) : np);
+      if (n_img > 0)
+        store_holes<img_t>(vals, 0, n_img, slot, out + (R.b * C + j0) * HW, image + (R.b * C + j0) * HW, HW, R, W,
+                           lev);
+      if (n_img < np) store_holes<disp_t>(vals, n_img, 1, slot, rdisp + R.b * HW, disp + R.b * HW, HW, R, W, lev);
       __syncthreads();  // the next chunk (or tile) reuses the slots and levels
     }
   }
