@@ -11,9 +11,10 @@
 //   backward: halo 2F + 1 (the extra gradient of a landed pixel gathers over a chain of F pixels, and the
 //             weight 1/n_q of each of them needs the levels of its own neighbours).
 // Pixels outside the image are marked kOutside and never count as neighbours, which is the image-edge rule.
-// Each pass is split into a read phase (results in registers) and a write phase, so no shared byte is read
-// and written in the same phase (racecheck clean), and the arithmetic of every pixel is the one of
-// render_common.h, in the same order, so the results are bitwise those of the per-pass kernels.
+// A level pass is split into a read phase (results in registers) and a write phase; a value pass writes only
+// the slots of one level and reads only those of other levels. So no shared byte is read and written between
+// two barriers (racecheck clean). The arithmetic of every pixel is the one of render_common.h, in the same
+// order, so the results are bitwise those of the per-pass kernels.
 // Tiles with no hole (forward) or no hole within one pixel (backward) leave after the mask load.
 #pragma once
 
