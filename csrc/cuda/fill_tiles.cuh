@@ -39,6 +39,21 @@ static_assert((kTile + 2 * (2 * kTileMaxFill + 1)) * (kTile + 2 * (2 * kTileMaxF
 
 PS_HD int64_t round_up16(int64_t n) { return (n + 15) / 16 * 16; }
 
+// Tiles of a batch: B planes of ceil(H / kTile) x ceil(W / kTile).
+PS_HD int64_t tiles_y_of(int64_t H) { return (H + kTile - 1) / kTile; }
+PS_HD int64_t tiles_x_of(int64_t W) { return (W + kTile - 1) / kTile; }
+
+// The chunk of planes starting at j0 (C image planes, then the disparity plane): np planes in all, the first
+// n_img of them image planes.
+struct Chunk {
+  int np, n_img;
+};
+PS_HD Chunk chunk_at(int64_t C, int64_t j0, int planes_per_chunk) {
+  const int64_t np = C + 1 - j0 < planes_per_chunk ? C + 1 - j0 : planes_per_chunk;
+  const int64_t n_img = C - j0 < np ? (C - j0 > 0 ? C - j0 : 0) : np;
+  return {static_cast<int>(np), static_cast<int>(n_img)};
+}
+
 // Geometry of one region: the tile at (ty, tx) of batch b with a halo of `halo` pixels.
 struct TileRegion {
   int64_t b, oy, ox;  // batch and image coordinates of the region's top-left pixel
@@ -166,15 +181,13 @@ __device__ __forceinline__ void load_planes(unsigned char* vals, int j, int n, i
   }
 }
 
-// Planes [j0, j0 + np) of C image planes followed by the disparity plane: the image part from img (plane c at
-// img + c * HW), the disparity part from dsp.
+// The planes of chunk K (starting at plane j0) from img (image plane c at img + c * HW) and dsp (disparity).
 template <typename img_t, typename disp_t, typename Pred>
-__device__ __forceinline__ void load_chunk(unsigned char* vals, int64_t j0, int np, int slot, int64_t C,
-                                           const img_t* img, const disp_t* dsp, int64_t HW, const TileRegion& R,
-                                           int64_t W, const uint8_t* lev, Pred pred) {
-  const int n_img = static_cast<int>(C - j0 < np ? (C - j0 > 0 ? C - j0 : 0) : np);
-  if (n_img > 0) load_planes<img_t>(vals, 0, n_img, slot, img + j0 * HW, HW, R, W, lev, pred);
-  if (n_img < np) load_planes<disp_t>(vals, n_img, 1, slot, dsp, HW, R, W, lev, pred);
+__device__ __forceinline__ void load_chunk(unsigned char* vals, int64_t j0, Chunk K, int slot, const img_t* img,
+                                           const disp_t* dsp, int64_t HW, const TileRegion& R, int64_t W,
+                                           const uint8_t* lev, Pred pred) {
+  if (K.n_img > 0) load_planes<img_t>(vals, 0, K.n_img, slot, img + j0 * HW, HW, R, W, lev, pred);
+  if (K.n_img < K.np) load_planes<disp_t>(vals, K.n_img, 1, slot, dsp, HW, R, W, lev, pred);
 }
 
 // ---- forward ----
@@ -225,7 +238,7 @@ __global__ void __launch_bounds__(kTileThreads)
                       const bool* __restrict__ hole, int64_t B, int64_t C, int64_t H, int64_t W, int F,
                       int planes_per_chunk, int slot) {
   extern __shared__ __align__(16) unsigned char tile_smem[];
-  const int64_t tiles_y = (H + kTile - 1) / kTile, tiles_x = (W + kTile - 1) / kTile, tiles = B * tiles_y * tiles_x;
+  const int64_t tiles_y = tiles_y_of(H), tiles_x = tiles_x_of(W), tiles = B * tiles_y * tiles_x;
   const int64_t HW = H * W;
   for (int64_t tile = blockIdx.x; tile < tiles; tile += gridDim.x) {
     const TileRegion R(tile, tiles_y, tiles_x, F);
@@ -234,9 +247,10 @@ __global__ void __launch_bounds__(kTileThreads)
     if (!load_region_levels(R, hole + R.b * HW, H, W, lev, 0)) continue;
     region_level_passes(R, lev, F);
     for (int64_t j0 = 0; j0 < C + 1; j0 += planes_per_chunk) {
-      const int np = static_cast<int>(C + 1 - j0 < planes_per_chunk ? C + 1 - j0 : planes_per_chunk);
+      const Chunk K = chunk_at(C, j0, planes_per_chunk);
+      const int np = K.np;
       // landed pixels: the splat's values
-      load_chunk<img_t, disp_t>(vals, j0, np, slot, C, out + R.b * C * HW, rdisp + R.b * HW, HW, R, W, lev,
+      load_chunk<img_t, disp_t>(vals, j0, K, slot, out + R.b * C * HW, rdisp + R.b * HW, HW, R, W, lev,
                                 [](uint8_t l) { return l == 0; });
       __syncthreads();
       for (int k = 1; k <= F; ++k) {  // pass k writes level-k slots and reads level < k slots only
@@ -254,11 +268,11 @@ __global__ void __launch_bounds__(kTileThreads)
         __syncthreads();
       }
       // the tile's holes: the filled value, or the source pixel where still unfilled
-      const int n_img = static_cast<int>(C - j0 < np ? (C - j0 > 0 ? C - j0 : 0) : np);
-      if (n_img > 0)
-        store_holes<img_t>(vals, 0, n_img, slot, out + (R.b * C + j0) * HW, image + (R.b * C + j0) * HW, HW, R, W,
-                           lev);
-      if (n_img < np) store_holes<disp_t>(vals, n_img, 1, slot, rdisp + R.b * HW, disp + R.b * HW, HW, R, W, lev);
+      if (K.n_img > 0)
+        store_holes<img_t>(vals, 0, K.n_img, slot, out + (R.b * C + j0) * HW, image + (R.b * C + j0) * HW, HW, R,
+                           W, lev);
+      if (K.n_img < np)
+        store_holes<disp_t>(vals, K.n_img, 1, slot, rdisp + R.b * HW, disp + R.b * HW, HW, R, W, lev);
       __syncthreads();  // the next chunk (or tile) reuses the slots and levels
     }
   }
@@ -297,7 +311,7 @@ __global__ void __launch_bounds__(kTileThreads)
                                const bool* __restrict__ hole, uint8_t* __restrict__ flags, int64_t B, int64_t C,
                                int64_t H, int64_t W, int F, int planes_per_chunk, int slot) {
   extern __shared__ __align__(16) unsigned char tile_smem[];
-  const int64_t tiles_y = (H + kTile - 1) / kTile, tiles_x = (W + kTile - 1) / kTile, tiles = B * tiles_y * tiles_x;
+  const int64_t tiles_y = tiles_y_of(H), tiles_x = tiles_x_of(W), tiles = B * tiles_y * tiles_x;
   const int64_t HW = H * W;
   for (int64_t tile = blockIdx.x; tile < tiles; tile += gridDim.x) {
     const TileRegion R(tile, tiles_y, tiles_x, 2 * F + 1);
@@ -334,9 +348,10 @@ __global__ void __launch_bounds__(kTileThreads)
     }
     __syncthreads();
     for (int64_t j0 = 0; j0 < C + 1; j0 += planes_per_chunk) {
-      const int np = static_cast<int>(C + 1 - j0 < planes_per_chunk ? C + 1 - j0 : planes_per_chunk);
+      const Chunk K = chunk_at(C, j0, planes_per_chunk);
+      const int np = K.np;
       // filled pixels: their own gradient
-      load_chunk<img_t, disp_t>(vals, j0, np, slot, C, grad + R.b * C * HW, grad_d + R.b * HW, HW, R, W, lev,
+      load_chunk<img_t, disp_t>(vals, j0, K, slot, grad + R.b * C * HW, grad_d + R.b * HW, HW, R, W, lev,
                                 [F](uint8_t l) { return l >= 1 && l <= F; });
       __syncthreads();
       for (int k = F; k >= 1; --k) {  // pass k writes level-(k-1) slots and reads level-k slots only
@@ -436,20 +451,24 @@ __global__ void gather_rows_kernel(const img_t* __restrict__ grad, const disp_t*
   }
 }
 
-// Shared memory of a tile block and the planes it processes at once (host side).
+// Launch of a tile kernel (host side): its grid, its shared memory and the planes it processes at once.
 struct TileLaunch {
+  int64_t grid;
   int planes_per_chunk;
-  int slot;
+  int slot;  // bytes per region pixel and plane: the larger of the two accumulation types
   size_t smem;
 };
 
-inline TileLaunch tile_launch(int64_t C, int halo, int byte_maps, int slot) {
+template <typename img_t, typename disp_t>
+TileLaunch tile_launch(int64_t B, int64_t C, int64_t H, int64_t W, int halo, int byte_maps) {
+  const int slot = static_cast<int>(std::max(sizeof(at::opmath_type<img_t>), sizeof(at::opmath_type<disp_t>)));
   const int64_t side = kTile + 2 * halo, rr = side * side;
   const int64_t fixed = byte_maps * round_up16(rr), per_plane = rr * slot;
   const int64_t budget = 48 * 1024;  // the default dynamic shared-memory limit: no opt-in needed
   const int64_t fit = (budget - fixed) / per_plane;
   const int planes = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(fit, C + 1)));
-  return {planes, slot, static_cast<size_t>(fixed + planes * per_plane)};
+  const int64_t tiles = B * tiles_y_of(H) * tiles_x_of(W);
+  return {std::min<int64_t>(tiles, int64_t(1) << 20), planes, slot, static_cast<size_t>(fixed + planes * per_plane)};
 }
 
 }  // namespace pseudostereo

@@ -136,11 +136,8 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
           disp_acc* ed_p = F > 0 ? e_disp.data_ptr<disp_acc>() : nullptr;
           if (tiles) {
             if (F > 0) {
-              const TileLaunch L = tile_launch(C, 2 * F + 1, 2,
-                                               static_cast<int>(std::max(sizeof(img_acc), sizeof(disp_acc))));
-              const int64_t n_tiles = B * ((H + kTile - 1) / kTile) * ((W + kTile - 1) / kTile);
-              fill_backward_tiles_kernel<img_t, disp_t>
-                  <<<std::min<int64_t>(n_tiles, int64_t(1) << 20), kTileThreads, L.smem, stream>>>(
+              const TileLaunch L = tile_launch<img_t, disp_t>(B, C, H, W, 2 * F + 1, 2);
+              fill_backward_tiles_kernel<img_t, disp_t><<<L.grid, kTileThreads, L.smem, stream>>>(
                       grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, hole.data_ptr<bool>(),
                       flags.data_ptr<uint8_t>(), B, C, H, W, F, L.planes_per_chunk, L.slot);
               C10_CUDA_KERNEL_LAUNCH_CHECK();

@@ -188,11 +188,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
       C10_CUDA_KERNEL_LAUNCH_CHECK();
       if (tiles) {
         if (F > 0) {
-          const TileLaunch L = tile_launch(C, F, 1, static_cast<int>(std::max(sizeof(at::opmath_type<img_t>),
-                                                                              sizeof(at::opmath_type<disp_t>))));
-          const int64_t n_tiles = B * ((H + kTile - 1) / kTile) * ((W + kTile - 1) / kTile);
-          fill_tiles_kernel<img_t, disp_t><<<std::min<int64_t>(n_tiles, int64_t(1) << 20), kTileThreads, L.smem,
-                                             stream>>>(
+          const TileLaunch L = tile_launch<img_t, disp_t>(B, C, H, W, F, 1);
+          fill_tiles_kernel<img_t, disp_t><<<L.grid, kTileThreads, L.smem, stream>>>(
               image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
               hole.data_ptr<bool>(), B, C, H, W, F, L.planes_per_chunk, L.slot);
           C10_CUDA_KERNEL_LAUNCH_CHECK();

@@ -28,7 +28,7 @@ void fill_fwd(at::Tensor image, at::Tensor disp, at::Tensor out, at::Tensor rdis
     using img_t = scalar_t;
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
       using disp_t = scalar_t;
-      const TileLaunch L = tile_launch(C, F, 1, std::max(sizeof(at::opmath_type<img_t>), sizeof(at::opmath_type<disp_t>)));
+      const TileLaunch L = tile_launch<img_t, disp_t>(B, C, H, W, F, 1);
       TORCH_CHECK(L.smem <= sizeof(tile_smem), "tile needs ", L.smem, " bytes of shared memory");
       run_block(kTileThreads, [&] {
         fill_tiles_kernel<img_t, disp_t>(image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(),
@@ -56,7 +56,7 @@ std::vector<at::Tensor> fill_bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor 
       at::Tensor e = at::full({B, C, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
       at::Tensor ed = at::full({B, 1, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<da>::value));
       if (F > 0) {
-        const TileLaunch L = tile_launch(C, 2 * F + 1, 2, std::max(sizeof(ia), sizeof(da)));
+        const TileLaunch L = tile_launch<img_t, disp_t>(B, C, H, W, 2 * F + 1, 2);
         TORCH_CHECK(L.smem <= sizeof(tile_smem), "tile needs ", L.smem, " bytes of shared memory");
         run_block(kTileThreads, [&] {
           fill_backward_tiles_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(),
