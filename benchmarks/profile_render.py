@@ -9,7 +9,6 @@ without launch gaps, to read beside the CUDA-graph timings of bench_render.py.
 """
 import argparse
 import sys
-from collections import defaultdict
 from pathlib import Path
 
 import torch
