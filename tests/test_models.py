@@ -182,15 +182,22 @@ def test_psmnet_uses_official_key_layout():
         assert k in keys, k
 
 
-def test_bench_models_runs_on_cpu(tmp_path):
+def _bench_models():
+    """benchmarks/bench_models.py as a module (benchmarks/ is not a package)."""
     import importlib.util
-    import json
     from pathlib import Path
 
     path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_models.py"
     spec = importlib.util.spec_from_file_location("bench_models", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
+    return bench
+
+
+def test_bench_models_runs_on_cpu(tmp_path):
+    import json
+
+    bench = _bench_models()
     out = tmp_path / "b.json"
     rc = bench.main(["--device", "cpu", "--models", "tiny", "--batch", "1", "--height", "32", "--width", "64",
                      "--warmup", "0", "--iters", "1", "--json", str(out)])
@@ -204,13 +211,7 @@ def test_bench_models_runs_on_cpu(tmp_path):
 def test_bench_models_profiled_peak_counts_live_bytes():
     """The CPU peak of bench_models (torch.profiler's allocation trace) on a known pattern: 4 MB and 8 MB live
     together, freed, then 2 MB: the peak is 12 MB, not the 14 MB of all allocations."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_models.py"
-    spec = importlib.util.spec_from_file_location("bench_models", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _bench_models()
 
     def pattern():
         a = torch.empty(2**20, dtype=torch.float32)
@@ -228,13 +229,8 @@ def test_bench_models_profiled_peak_counts_live_bytes():
 def test_bench_models_leaves_no_tensor_alive():
     """A benchmark row frees its model and graph: a leaked graph inflates the peak memory of every later row."""
     import gc
-    import importlib.util
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_models.py"
-    spec = importlib.util.spec_from_file_location("bench_models", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _bench_models()
     args = bench.parse_args(["--device", "cpu", "--batch", "1", "--height", "32", "--width", "64", "--warmup", "0",
                              "--iters", "1"])
 
@@ -251,15 +247,9 @@ def test_bench_models_leaves_no_tensor_alive():
 
 def test_bench_synthetic_pair_is_consistent():
     """The NaN check's synthetic right view, warped with the true disparity, reproduces the left view."""
-    import importlib.util
-    from pathlib import Path
-
     from pseudostereo.models.layers import warp_right_to_left
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_models.py"
-    spec = importlib.util.spec_from_file_location("bench_models", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _bench_models()
     gen = torch.Generator().manual_seed(0)
     left, right = bench.synthetic_pair(1, 64, 256, torch.device("cpu"), gen)
     assert left.shape == right.shape == (1, 3, 64, 256)
