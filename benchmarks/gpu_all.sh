@@ -52,18 +52,21 @@ if [[ $PHASE == render || $PHASE == all ]]; then
   tail -2 "$LOGS/racecheck.txt"
 fi
 if [[ $PHASE == fill ]]; then
-  # the CUDA suite (default tile; includes the bitwise group/pixel/tile comparison), timings of
-  # the fill variants in BENCH_MODES (default: all three), then the sanitizers under each of SANITIZE_MODES (default: tile)
+  # the CUDA suite (includes the bitwise comparison of every variant with group), timings of the fill variants in
+  # BENCH_MODES (default: all four), kernel profiles under PROFILE_MODES (default: bits), then the sanitizers under
+  # each of SANITIZE_MODES (default: bits)
   step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
   grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
-  for mode in ${BENCH_MODES:-tile group pixel}; do
+  for mode in ${BENCH_MODES:-bits pixel tile group}; do
     step bench_render_$mode 90 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/bench_render.py --device cuda \
       --json "$LOGS/bench_render_$mode.json"
     tail -7 "$LOGS/bench_render_$mode.txt"
   done
-  step profile_tile 45 env PSEUDOSTEREO_CUDA_FILL=tile python benchmarks/profile_render.py
-  cat "$LOGS/profile_tile.txt"
-  for mode in ${SANITIZE_MODES:-tile}; do
+  for mode in ${PROFILE_MODES:-bits}; do
+    step profile_$mode 45 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/profile_render.py
+    cat "$LOGS/profile_$mode.txt"
+  done
+  for mode in ${SANITIZE_MODES:-bits}; do
     step memcheck_$mode 80 env PSEUDOSTEREO_CUDA_FILL=$mode compute-sanitizer --tool memcheck --error-exitcode 3 \
       python benchmarks/sanitize_render.py
     tail -2 "$LOGS/memcheck_$mode.txt"
@@ -74,7 +77,7 @@ if [[ $PHASE == fill ]]; then
 fi
 if [[ $PHASE == ncu ]]; then
   # the render kernels of one forward and one backward, in the fill variant PSEUDOSTEREO_CUDA_FILL selects
-  step ncu 240 ncu --clock-control none --kernel-name-base function -k 'regex:splat_rows|fill_pass|fill_pixel_pass|level_kernel|fill_backward|gather_backward|fill_tiles|gather_rows' \
+  step ncu 240 ncu --clock-control none --kernel-name-base function -k 'regex:splat_rows|fill_pass|fill_pixel_pass|level_kernel|fill_backward|gather_backward|fill_tiles|fill_bits|gather_rows' \
     -c 16 --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
     --section SchedulerStats --section MemoryWorkloadAnalysis python benchmarks/profile_render.py --once
   grep -a -E "^  [a-z_]+.*\(|Duration|Compute \(SM\) Throughput|Memory Throughput|Achieved Occupancy|Warp Cycles Per Issued|Registers Per" \

@@ -20,19 +20,22 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 
 // PSEUDOSTEREO_CUDA_FILL selects the hole-filling kernels; all compute the same bits (tests/test_render.py):
 //   pixel (default): one launch per pass, one pixel per thread, early exits;
+//   bits:  all passes of a 16x64 tile in one block, on bit masks, touching only fillable holes
+//          (fill_bits.cuh), for fill_iters <= 8 (larger fill_iters use the pixel kernels);
 //   tile:  all passes of a 32x32 tile in one block, in shared memory (fill_tiles.cuh), for fill_iters <= 8
 //          (larger fill_iters use the pixel kernels);
 //   group: one launch per pass, each thread scans 16 pixels (the first CUDA kernels).
 // On one H100 the pixel kernels have the fastest forward at every benchmark shape, and all three backwards are
 // within 3 % at the training size (docs/benchmarks.md). Read at every call, so tests can switch it.
-enum class FillMode { kGroup, kPixel, kTile };
+enum class FillMode { kGroup, kPixel, kTile, kBits };
 
 inline FillMode cuda_fill_mode() {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
   if (v == nullptr || *v == '\0' || std::strcmp(v, "pixel") == 0) return FillMode::kPixel;
   if (std::strcmp(v, "tile") == 0) return FillMode::kTile;
   if (std::strcmp(v, "group") == 0) return FillMode::kGroup;
-  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be pixel, tile or group, got '", v, "'");
+  if (std::strcmp(v, "bits") == 0) return FillMode::kBits;
+  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile or group, got '", v, "'");
 }
 
 }  // namespace pseudostereo

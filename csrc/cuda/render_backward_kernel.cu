@@ -5,7 +5,8 @@
 //   2. fill_backward_kernel (k = F..1): transposed hole filling into an fp32/fp64 scratch buffer.
 //   3. gather_backward_kernel: each winning source pixel gathers the gradient of its target.
 // With PSEUDOSTEREO_CUDA_FILL=tile (launch.cuh), fill_backward_tiles_kernel replaces 1-2 and gather_rows_kernel
-// replaces 3 (fill_tiles.cuh); the results are bitwise the same.
+// replaces 3 (fill_tiles.cuh); with bits, fill_bits_backward_kernel (fill_bits.cuh) replaces 1-2 and
+// gather_rows_kernel 3. The results are bitwise the same.
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <ATen/OpMathType.h>
@@ -16,6 +17,7 @@
 
 #include <tuple>
 
+#include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
 #include "cuda/launch.cuh"
 #include "render_checks.h"
@@ -103,7 +105,8 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const FillMode mode = cuda_fill_mode();
   // tile mode: one tile kernel for all passes (F <= kTileMaxFill) and a row gather; otherwise levels, F passes
   // and a pixel gather
-  const bool tiles = mode == FillMode::kTile && F <= kTileMaxFill;
+  const bool tiles = (mode == FillMode::kTile && F <= kTileMaxFill) || (mode == FillMode::kBits && F <= kBitsMaxFill);
+  const bool bits = mode == FillMode::kBits;  // with tiles: the bits kernel, not the tile kernel, before the gather
   const bool early_exit = mode != FillMode::kGroup;  // tile mode beyond kTileMaxFill passes: per pixel
   at::Tensor level, eflag, flags;
   if (tiles) {
@@ -135,7 +138,17 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
           img_acc* e_p = F > 0 ? e_img.data_ptr<img_acc>() : nullptr;
           disp_acc* ed_p = F > 0 ? e_disp.data_ptr<disp_acc>() : nullptr;
           if (tiles) {
-            if (F > 0) {
+            if (F > 0 && bits) {
+              const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, 2 * F + 1);
+              auto fill = fill_bits_backward_kernel<img_t, disp_t>;
+              if (L.smem > 48 * 1024)
+                C10_CUDA_CHECK(cudaFuncSetAttribute(fill, cudaFuncAttributeMaxDynamicSharedMemorySize,
+                                                    static_cast<int>(L.smem)));
+              fill<<<L.grid, kBitsThreads, L.smem, stream>>>(
+                  grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, hole.data_ptr<bool>(),
+                  flags.data_ptr<uint8_t>(), B, C, H, W, F, L.values_bytes, L.slot);
+              C10_CUDA_KERNEL_LAUNCH_CHECK();
+            } else if (F > 0) {
               const TileLaunch L = tile_launch<img_t, disp_t>(B, C, H, W, 2 * F + 1, 2);
               fill_backward_tiles_kernel<img_t, disp_t><<<L.grid, kTileThreads, L.smem, stream>>>(
                       grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, hole.data_ptr<bool>(),
@@ -144,7 +157,20 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
             }
             const int64_t rows = B * H;
             const int threads = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
-            gather_rows_kernel<img_t, disp_t><<<std::min<int64_t>(rows, int64_t(1) << 20), threads, 0, stream>>>(
+            const int64_t grid = std::min<int64_t>(rows, int64_t(1) << 20);
+            if (bits) {  // the shared-memory gather where one plane of a row fits the default 48 KB
+              const GatherLaunch G = gather_launch<img_t, disp_t>(C, W, 48 * 1024);
+              if (G.planes_per_chunk > 0) {
+                gather_rows_smem_kernel<img_t, disp_t><<<grid, threads, G.smem, stream>>>(
+                    grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, disparity.data_ptr<disp_t>(),
+                    valid.data_ptr<bool>(), F > 0 ? flags.data_ptr<uint8_t>() : nullptr, gimg.data_ptr<img_t>(),
+                    gdisp.data_ptr<disp_t>(), rows, C, H, W, static_cast<float>(baseline), G.planes_per_chunk,
+                    G.slot);
+                C10_CUDA_KERNEL_LAUNCH_CHECK();
+                return;
+              }
+            }
+            gather_rows_kernel<img_t, disp_t><<<grid, threads, 0, stream>>>(
                 grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, disparity.data_ptr<disp_t>(),
                 valid.data_ptr<bool>(), F > 0 ? flags.data_ptr<uint8_t>() : nullptr, gimg.data_ptr<img_t>(),
                 gdisp.data_ptr<disp_t>(), rows, C, H, W, static_cast<float>(baseline));

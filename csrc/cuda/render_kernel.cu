@@ -11,6 +11,8 @@
 //      with a neighbour of level < k takes their mean and becomes level k. The level map is updated in place:
 //      a neighbour written in the same pass reads as kUnfilled or k, never < k, so the result does not depend
 //      on timing. The last pass copies the source into pixels that are still unfilled.
+//      fill_bits_kernel (fill_bits.cuh): all passes of a tile on bit masks, only at fillable holes; the splat
+//      then leaves the holes unwritten, as this kernel writes each of them.
 //      fill_tiles_kernel (fill_tiles.cuh): all passes of a tile in shared memory, from the hole mask.
 // The backward is in render_backward_kernel.cu (a second translation unit, so the two compile in parallel).
 #include <ATen/ATen.h>
@@ -23,6 +25,7 @@
 
 #include <tuple>
 
+#include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
 #include "cuda/launch.cuh"
 #include "render_checks.h"
@@ -36,7 +39,7 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
                                   img_t* __restrict__ out, disp_t* __restrict__ rdisp, bool* __restrict__ hole,
                                   bool* __restrict__ valid, uint8_t* __restrict__ level,
                                   unsigned long long* __restrict__ gkeys, int64_t rows, int64_t C, int64_t H,
-                                  int64_t W, float baseline) {
+                                  int64_t W, float baseline, bool write_holes) {
   extern __shared__ unsigned long long smem_keys[];
   const int64_t HW = H * W;
   for (int64_t r = blockIdx.x; r < rows; r += gridDim.x) {
@@ -58,6 +61,7 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
       if (key == 0ull) {
         hole[r * W + t] = true;
         if (level) level[r * W + t] = kUnfilled;
+        if (!write_holes) continue;  // the bits fill writes every hole
         rdisp[r * W + t] = disp_t(0);
         for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = img_t(0);
       } else {
@@ -156,8 +160,9 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   const int F = effective_fill_iters(fill_iters, H, W);
   const FillMode mode = cuda_fill_mode();
   const bool tiles = mode == FillMode::kTile && F <= kTileMaxFill;  // the tiles read the hole mask, no level map
+  const bool bits = mode == FillMode::kBits && F >= 1 && F <= kBitsMaxFill;  // so do the bits kernels
   at::Tensor level;
-  if (!tiles) level = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
+  if (!tiles && !bits) level = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
 
   // Row z-buffer in shared memory when it fits the block's opt-in limit, else in global scratch.
@@ -182,10 +187,22 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
                                             static_cast<int>(smem)));
       kernel<<<grid_rows, threads, smem, stream>>>(
           image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-          hole.data_ptr<bool>(), valid.data_ptr<bool>(), tiles ? nullptr : level.data_ptr<uint8_t>(),
+          hole.data_ptr<bool>(), valid.data_ptr<bool>(), (tiles || bits) ? nullptr : level.data_ptr<uint8_t>(),
           use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), rows, C, H, W,
-          static_cast<float>(baseline));
+          static_cast<float>(baseline), !bits);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
+      if (bits) {
+        const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, F);
+        auto fill = fill_bits_kernel<img_t, disp_t>;
+        if (L.smem > 48 * 1024)
+          C10_CUDA_CHECK(cudaFuncSetAttribute(fill, cudaFuncAttributeMaxDynamicSharedMemorySize,
+                                              static_cast<int>(L.smem)));
+        fill<<<L.grid, kBitsThreads, L.smem, stream>>>(image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(),
+                                                       out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+                                                       hole.data_ptr<bool>(), B, C, H, W, F, L.values_bytes, L.slot);
+        C10_CUDA_KERNEL_LAUNCH_CHECK();
+        return;
+      }
       if (tiles) {
         if (F > 0) {
           const TileLaunch L = tile_launch<img_t, disp_t>(B, C, H, W, F, 1);
@@ -196,7 +213,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
         }
         return;
       }
-      const bool per_pixel = mode != FillMode::kGroup;  // tile mode beyond kTileMaxFill passes: per pixel
+      const bool per_pixel = mode != FillMode::kGroup;  // tile and bits beyond their passes: per pixel
       for (int k = 1; k <= F; ++k) {
         if (per_pixel) {
           fill_pixel_pass_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(

@@ -1,4 +1,4 @@
-// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh, so that its kernels compile with g++
+// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh and fill_bits.cuh, so that its kernels compile with g++
 // and run on the CPU: a kernel is called once per thread of one block (real std::threads), __syncthreads is a
 // std::barrier, and a launch covers the whole grid through the kernels' own grid-stride loops (gridDim = 1).
 // Used only by tests/test_cuda_tiles_emulated.py; it checks the tiles' index and halo logic and the
@@ -25,6 +25,12 @@ inline std::barrier<>* emu_barrier = nullptr;
 inline std::atomic<int> emu_or{0};
 
 inline void __syncthreads() { emu_barrier->arrive_and_wait(); }
+
+inline int __popc(uint32_t v) { return __builtin_popcount(v); }
+
+struct uint4 {
+  uint32_t x, y, z, w;
+};
 
 inline int __syncthreads_or(int v) {
   if (v) emu_or.fetch_or(1);
