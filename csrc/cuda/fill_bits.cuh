@@ -193,6 +193,21 @@ __device__ __forceinline__ at::opmath_type<T>* bits_values(unsigned char* vals, 
   return reinterpret_cast<at::opmath_type<T>*>(vals + static_cast<size_t>(j) * count * slot);
 }
 
+// Global loads are issued in groups before any of them is used: a thread that loads, adds and loads again waits
+// for memory once per load, and in a tile with a run of holes those waits, not the bytes, set the time (the first
+// version of these kernels took 183 us forward at 8x3x256x512 that way). kBitsGroup planes at a time.
+constexpr int kBitsGroup = 4;
+
+// Planes [j, j + n) of a chunk that starts at plane j0: the image planes among them, then the disparity plane.
+struct BitsChunk {
+  int n_img;      // image planes in the chunk: j0 .. j0 + n_img - 1
+  bool has_disp;  // the chunk ends with the disparity plane (plane C)
+};
+__device__ __forceinline__ BitsChunk bits_chunk(int64_t C, int64_t j0, int np) {
+  const int64_t img = C - j0 < np ? (C - j0 > 0 ? C - j0 : 0) : np;
+  return {static_cast<int>(img), j0 + np == C + 1};
+}
+
 // ---- forward ----
 
 // The mean of the neighbours in m (levels < k) of region pixel (r, c), as fill_mean computes it: landed
@@ -217,6 +232,60 @@ __device__ __forceinline__ at::opmath_type<T> bits_mean(const T* plane, const at
   return static_cast<acc_t>(static_cast<T>(s / n));  // stored in T between passes, as in fill_mean
 }
 
+// Pass 1 at region pixel (r, c): all neighbours in m are landed, so their values come from the splat's output;
+// the loads of up to kBitsGroup planes (plane u at plane0 + u * HW, its slots at slots + u * stride) are all
+// issued first.
+template <typename T>
+__device__ __forceinline__ void bits_mean_landed(const T* plane0, int64_t HW, int n, at::opmath_type<T>* slots,
+                                                 int64_t stride, const BitsRegion& R, int64_t W, int r, int c,
+                                                 uint32_t m, int s) {
+  using acc_t = at::opmath_type<T>;
+  T v[kBitsGroup][8];
+  PS_UNROLL
+  for (int u = 0; u < kBitsGroup; ++u) {
+    PS_UNROLL
+    for (int q = 0; q < 8; ++q)
+      if (u < n && ((m >> q) & 1u)) v[u][q] = plane0[u * HW + R.offset(r + nb_dy(q), c + nb_dx(q), W)];
+  }
+  const acc_t cnt = static_cast<acc_t>(__popc(m));
+  PS_UNROLL
+  for (int u = 0; u < kBitsGroup; ++u) {
+    if (u >= n) break;
+    acc_t sum = acc_t(0);  // fill_mean's order
+    PS_UNROLL
+    for (int q = 0; q < 8; ++q)
+      if ((m >> q) & 1u) sum += static_cast<acc_t>(v[u][q]);
+    slots[u * stride + s] = static_cast<acc_t>(static_cast<T>(sum / cnt));
+  }
+}
+
+// Write-back of up to kBitsGroup planes (plane u at dst0 / src0 + u * HW, slots + u * stride) at the thread's
+// tile pixels: kind 1
+// takes the slot value, kind 2 (unfilled) the source pixel; loads first, then the stores.
+constexpr int kBitsOwn = kBitsTH * kBitsTW / kBitsThreads;  // tile pixels per thread
+static_assert(kBitsTH * kBitsTW % kBitsThreads == 0, "tile pixels split evenly over the threads");
+
+template <typename T>
+__device__ __forceinline__ void bits_write_back(T* dst0, const T* src0, int64_t HW, int n,
+                                                const at::opmath_type<T>* slots, int64_t stride, const uint8_t* kind,
+                                                const int64_t* g, const int* sl) {
+  T v[kBitsOwn][kBitsGroup];
+  PS_UNROLL
+  for (int o = 0; o < kBitsOwn; ++o) {
+    PS_UNROLL
+    for (int u = 0; u < kBitsGroup; ++u) {
+      if (u >= n || kind[o] == 0) continue;
+      v[o][u] = kind[o] == 1 ? static_cast<T>(slots[u * stride + sl[o]]) : src0[u * HW + g[o]];
+    }
+  }
+  PS_UNROLL
+  for (int o = 0; o < kBitsOwn; ++o) {
+    PS_UNROLL
+    for (int u = 0; u < kBitsGroup; ++u)
+      if (u < n && kind[o] != 0) dst0[u * HW + g[o]] = v[o][u];
+  }
+}
+
 // Forward: out and rdisp hold the splat (holes not written); every hole of the tile is written here, with its
 // filled value or, where still unfilled, the source pixel.
 template <typename img_t, typename disp_t>
@@ -224,6 +293,8 @@ __global__ void __launch_bounds__(kBitsThreads)
     fill_bits_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp, img_t* out, disp_t* rdisp,
                      const bool* __restrict__ hole, int64_t B, int64_t C, int64_t H, int64_t W, int F,
                      int values_bytes, int slot) {
+  using ia = at::opmath_type<img_t>;
+  using da = at::opmath_type<disp_t>;
   extern __shared__ __align__(16) unsigned char bits_smem[];
   const int64_t tiles_y = (H + kBitsTH - 1) / kBitsTH, tiles_x = (W + kBitsTW - 1) / kBitsTW;
   const int64_t tiles = B * tiles_y * tiles_x, HW = H * W;
@@ -244,6 +315,7 @@ __global__ void __launch_bounds__(kBitsThreads)
     const int ppc = bits_planes(C, count, values_bytes, slot);
     for (int64_t j0 = 0; j0 < C + 1; j0 += ppc) {
       const int np = static_cast<int>(C + 1 - j0 < ppc ? C + 1 - j0 : ppc);
+      const BitsChunk K = bits_chunk(C, j0, np);
       for (int k = 1; k <= F; ++k) {  // pass k writes the slots of level k and reads those of level k - 1
         const uint32_t* Dk = D + k * R.NW;
         const uint32_t* Dp = D + (k - 1) * R.NW;
@@ -252,11 +324,22 @@ __global__ void __launch_bounds__(kBitsThreads)
           if (!(((Dk[w] & ~Dp[w]) >> (c & 31)) & 1u)) continue;
           const uint32_t m = bits_neighbours(Dp, nullptr, R.RH, r, c);
           const int s = bits_slot(DF, D0, P, r, c);
-          for (int j = 0; j < np; ++j) {
-            const int64_t pl = j0 + j;
-            if (pl < C) {
+          if (k == 1) {  // every neighbour is landed (a pixel next to a landed one has level 1)
+            for (int j = 0; j < K.n_img; j += kBitsGroup) {
+              const int n = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
+              ia* sp = bits_values<img_t>(vals, j, count, slot);
+              bits_mean_landed<img_t>(out + (R.b * C + j0 + j) * HW, HW, n, sp, count * slot / int64_t(sizeof(ia)), R, W, r, c, m, s);
+            }
+            if (K.has_disp) {
+              da* sp = bits_values<disp_t>(vals, K.n_img, count, slot);
+              bits_mean_landed<disp_t>(rdisp + R.b * HW, HW, 1, sp, 0, R, W, r, c, m, s);
+            }
+            continue;
+          }
+          for (int j = 0; j < np; ++j) {  // no landed neighbour: shared memory only
+            if (j < K.n_img) {
               auto* v = bits_values<img_t>(vals, j, count, slot);
-              v[s] = bits_mean<img_t>(out + (R.b * C + pl) * HW, v, R, W, D0, DF, P, r, c, m);
+              v[s] = bits_mean<img_t>(out + (R.b * C + j0 + j) * HW, v, R, W, D0, DF, P, r, c, m);
             } else {
               auto* v = bits_values<disp_t>(vals, j, count, slot);
               v[s] = bits_mean<disp_t>(rdisp + R.b * HW, v, R, W, D0, DF, P, r, c, m);
@@ -265,30 +348,36 @@ __global__ void __launch_bounds__(kBitsThreads)
         }
         __syncthreads();
       }
-      // the tile's holes
-      for (int t = threadIdx.x; t < kBitsTH * kBitsTW; t += kBitsThreads) {
+      // the tile's holes: kind 1 filled (slot sl), 2 unfilled (the source pixel), 0 nothing to write
+      uint8_t kind[kBitsOwn];
+      int64_t g[kBitsOwn];
+      int sl[kBitsOwn];
+      PS_UNROLL
+      for (int o = 0; o < kBitsOwn; ++o) {
+        const int t = threadIdx.x + o * kBitsThreads;
         const int r = halo + t / kBitsTW, c = 32 + t % kBitsTW, w = r * kBitsRowWords + c / 32;
         const uint32_t bit = 1u << (c & 31);
+        kind[o] = 0;
+        g[o] = 0;
+        sl[o] = 0;
         if (!(image_word(R, r, c / 32, H, W) & bit) || (D0[w] & bit)) continue;  // outside, or landed
-        const int64_t g = R.offset(r, c, W);
+        g[o] = R.offset(r, c, W);
         if (DF[w] & bit) {
-          const int s = bits_slot(DF, D0, P, r, c);
-          for (int j = 0; j < np; ++j) {
-            const int64_t pl = j0 + j;
-            if (pl < C)
-              out[(R.b * C + pl) * HW + g] = static_cast<img_t>(bits_values<img_t>(vals, j, count, slot)[s]);
-            else
-              rdisp[R.b * HW + g] = static_cast<disp_t>(bits_values<disp_t>(vals, j, count, slot)[s]);
-          }
-        } else {  // unfilled: the source pixel
-          for (int j = 0; j < np; ++j) {
-            const int64_t pl = j0 + j;
-            if (pl < C)
-              out[(R.b * C + pl) * HW + g] = image[(R.b * C + pl) * HW + g];
-            else
-              rdisp[R.b * HW + g] = disp[R.b * HW + g];
-          }
+          kind[o] = 1;
+          sl[o] = bits_slot(DF, D0, P, r, c);
+        } else {
+          kind[o] = 2;
         }
+      }
+      for (int j = 0; j < K.n_img; j += kBitsGroup) {
+        const int n = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
+        ia* sp = bits_values<img_t>(vals, j, count, slot);
+        const int64_t off = (R.b * C + j0 + j) * HW;
+        bits_write_back<img_t>(out + off, image + off, HW, n, sp, count * slot / int64_t(sizeof(ia)), kind, g, sl);
+      }
+      if (K.has_disp) {
+        da* sp = bits_values<disp_t>(vals, K.n_img, count, slot);
+        bits_write_back<disp_t>(rdisp + R.b * HW, disp + R.b * HW, HW, 1, sp, 0, kind, g, sl);
       }
       __syncthreads();  // the next chunk (or tile) reuses the slots and masks
     }
@@ -301,21 +390,33 @@ __global__ void __launch_bounds__(kBitsThreads)
 // level-(k+1) neighbours (m_above), n the number of its level-(k-1) neighbours. This is render_common.h's
 // fill_backward_pixel regrouped: there each level-(k-1) pixel sums gq * w over its level-k neighbours q; here q
 // stores that term, gq * w, once, in the same arithmetic.
+// Up to kBitsGroup planes at once (plane u at g0 + u * HW, its slots at slots + u * stride), the gradient loads
+// issued first.
 template <typename T>
-__device__ __forceinline__ at::opmath_type<T> bits_transposed(const T* gplane, const at::opmath_type<T>* v,
-                                                              const BitsRegion& R, int64_t W, const uint32_t* D0,
-                                                              const uint32_t* DF, const uint32_t* P, int r, int c,
-                                                              uint32_t m_above, at::opmath_type<T> w) {
+__device__ __forceinline__ void bits_transposed_group(const T* g0, int64_t HW, int n, at::opmath_type<T>* slots,
+                                                      int64_t stride, const BitsRegion& R, int64_t W, const uint32_t* D0,
+                                                      const uint32_t* DF, const uint32_t* P, int r, int c,
+                                                      uint32_t m_above, int cnt, int s) {
   using acc_t = at::opmath_type<T>;
-  acc_t gq = static_cast<acc_t>(gplane[R.offset(r, c, W)]);
-  if (m_above != 0u) {
-    acc_t e = acc_t(0);
-    PS_UNROLL
-    for (int q = 0; q < 8; ++q)
-      if ((m_above >> q) & 1u) e += v[bits_slot(DF, D0, P, r + nb_dy(q), c + nb_dx(q))];
-    gq += e;
+  T gv[kBitsGroup];
+  const int64_t off = R.offset(r, c, W);
+  PS_UNROLL
+  for (int u = 0; u < kBitsGroup; ++u)
+    if (u < n) gv[u] = g0[u * HW + off];
+  const acc_t w = acc_t(1) / static_cast<acc_t>(cnt);
+  PS_UNROLL
+  for (int u = 0; u < kBitsGroup; ++u) {
+    if (u >= n) break;
+    acc_t gq = static_cast<acc_t>(gv[u]);
+    if (m_above != 0u) {
+      acc_t e = acc_t(0);
+      PS_UNROLL
+      for (int q = 0; q < 8; ++q)
+        if ((m_above >> q) & 1u) e += slots[u * stride + bits_slot(DF, D0, P, r + nb_dy(q), c + nb_dx(q))];
+      gq += e;
+    }
+    slots[u * stride + s] = gq * w;
   }
-  return gq * w;
 }
 
 // Backward: writes the gather's flags for every pixel of the tile, and the extra gradient E of the tile's landed
@@ -368,6 +469,7 @@ __global__ void __launch_bounds__(kBitsThreads)
     const int ppc = bits_planes(C, count, values_bytes, slot);
     for (int64_t j0 = 0; j0 < C + 1; j0 += ppc) {
       const int np = static_cast<int>(C + 1 - j0 < ppc ? C + 1 - j0 : ppc);
+      const BitsChunk K = bits_chunk(C, j0, np);
       for (int k = F; k >= 1; --k) {  // pass k writes the slots of level k and reads those of level k + 1
         const uint32_t* Dk = D + k * R.NW;
         const uint32_t* Dp = D + (k - 1) * R.NW;
@@ -377,17 +479,15 @@ __global__ void __launch_bounds__(kBitsThreads)
           const int n = __popc(bits_neighbours(Dp, nullptr, R.RH, r, c));
           const uint32_t m_above = k < F ? bits_neighbours(D + (k + 1) * R.NW, Dk, R.RH, r, c) : 0u;
           const int s = bits_slot(DF, D0, P, r, c);
-          for (int j = 0; j < np; ++j) {
-            const int64_t pl = j0 + j;
-            if (pl < C) {
-              auto* v = bits_values<img_t>(vals, j, count, slot);
-              v[s] = bits_transposed<img_t>(grad + (R.b * C + pl) * HW, v, R, W, D0, DF, P, r, c, m_above,
-                                            ia(1) / static_cast<ia>(n));
-            } else {
-              auto* v = bits_values<disp_t>(vals, j, count, slot);
-              v[s] = bits_transposed<disp_t>(grad_d + R.b * HW, v, R, W, D0, DF, P, r, c, m_above,
-                                             da(1) / static_cast<da>(n));
-            }
+          for (int j = 0; j < K.n_img; j += kBitsGroup) {
+            const int ng = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
+            ia* sp = bits_values<img_t>(vals, j, count, slot);
+            bits_transposed_group<img_t>(grad + (R.b * C + j0 + j) * HW, HW, ng, sp, count * slot / int64_t(sizeof(ia)), R, W, D0, DF, P, r, c, m_above,
+                                         n, s);
+          }
+          if (K.has_disp) {
+            da* sp = bits_values<disp_t>(vals, K.n_img, count, slot);
+            bits_transposed_group<disp_t>(grad_d + R.b * HW, HW, 1, sp, 0, R, W, D0, DF, P, r, c, m_above, n, s);
           }
         }
         __syncthreads();
@@ -454,16 +554,21 @@ __global__ void gather_rows_smem_kernel(const img_t* __restrict__ grad, const di
     }
     for (int64_t j0 = 0; j0 < C + 1; j0 += planes_per_chunk) {
       const int np = static_cast<int>(C + 1 - j0 < planes_per_chunk ? C + 1 - j0 : planes_per_chunk);
-      for (int j = 0; j < np; ++j) {
-        const int64_t pl = j0 + j;
-        unsigned char* row = vals + static_cast<size_t>(j) * W * slot;
-        if (pl < C) {
-          const img_t* src = grad + (b * C + pl) * HW + y * W;
-          for (int64_t x = threadIdx.x; x < W; x += blockDim.x) reinterpret_cast<ia*>(row)[x] = static_cast<ia>(src[x]);
-        } else {
-          const disp_t* src = grad_d + b * HW + y * W;
-          for (int64_t x = threadIdx.x; x < W; x += blockDim.x) reinterpret_cast<da*>(row)[x] = static_cast<da>(src[x]);
+      const BitsChunk K = bits_chunk(C, j0, np);
+      for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {  // the planes' loads at x issued together
+        const disp_t dv = K.has_disp ? grad_d[b * HW + y * W + x] : disp_t(0);
+        for (int j = 0; j < K.n_img; j += kBitsGroup) {
+          const int n = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
+          const img_t* src = grad + (b * C + j0 + j) * HW + y * W + x;
+          img_t v[kBitsGroup];
+          PS_UNROLL
+          for (int u = 0; u < kBitsGroup; ++u)
+            if (u < n) v[u] = src[u * HW];
+          PS_UNROLL
+          for (int u = 0; u < kBitsGroup; ++u)
+            if (u < n) reinterpret_cast<ia*>(vals + static_cast<size_t>(j + u) * W * slot)[x] = static_cast<ia>(v[u]);
         }
+        if (K.has_disp) reinterpret_cast<da*>(vals + static_cast<size_t>(K.n_img) * W * slot)[x] = static_cast<da>(dv);
       }
       __syncthreads();
       for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
