@@ -390,24 +390,18 @@ __global__ void __launch_bounds__(kBitsThreads)
 // level-(k+1) neighbours (m_above), n the number of its level-(k-1) neighbours. This is render_common.h's
 // fill_backward_pixel regrouped: there each level-(k-1) pixel sums gq * w over its level-k neighbours q; here q
 // stores that term, gq * w, once, in the same arithmetic.
-// Up to kBitsGroup planes at once (plane u at g0 + u * HW, its slots at slots + u * stride), the gradient loads
-// issued first.
+// Up to kBitsGroup planes at once (plane u's slots at slots + u * stride); a slot holds the pixel's gradient
+// (bits_preload) until this pass replaces it with the pixel's term.
 template <typename T>
-__device__ __forceinline__ void bits_transposed_group(const T* g0, int64_t HW, int n, at::opmath_type<T>* slots,
-                                                      int64_t stride, const BitsRegion& R, int64_t W, const uint32_t* D0,
-                                                      const uint32_t* DF, const uint32_t* P, int r, int c,
-                                                      uint32_t m_above, int cnt, int s) {
+__device__ __forceinline__ void bits_transposed_group(int n, at::opmath_type<T>* slots, int64_t stride,
+                                                      const uint32_t* D0, const uint32_t* DF, const uint32_t* P,
+                                                      int r, int c, uint32_t m_above, int cnt, int s) {
   using acc_t = at::opmath_type<T>;
-  T gv[kBitsGroup];
-  const int64_t off = R.offset(r, c, W);
-  PS_UNROLL
-  for (int u = 0; u < kBitsGroup; ++u)
-    if (u < n) gv[u] = g0[u * HW + off];
   const acc_t w = acc_t(1) / static_cast<acc_t>(cnt);
   PS_UNROLL
   for (int u = 0; u < kBitsGroup; ++u) {
     if (u >= n) break;
-    acc_t gq = static_cast<acc_t>(gv[u]);
+    acc_t gq = slots[u * stride + s];  // the pixel's own gradient, preloaded
     if (m_above != 0u) {
       acc_t e = acc_t(0);
       PS_UNROLL
@@ -416,6 +410,26 @@ __device__ __forceinline__ void bits_transposed_group(const T* g0, int64_t HW, i
       gq += e;
     }
     slots[u * stride + s] = gq * w;
+  }
+}
+
+// Loads up to kBitsGroup planes of the gradient (plane u at g0 + u * HW) into the slots of the kBitsOwn region
+// pixels a thread holds (on[o]: pixel o is fillable, at offset g[o] with slot sl[o]); loads first.
+template <typename T>
+__device__ __forceinline__ void bits_preload(const T* g0, int64_t HW, int n, at::opmath_type<T>* slots,
+                                             int64_t stride, const bool* on, const int64_t* g, const int* sl) {
+  T v[kBitsOwn][kBitsGroup];
+  PS_UNROLL
+  for (int o = 0; o < kBitsOwn; ++o) {
+    PS_UNROLL
+    for (int u = 0; u < kBitsGroup; ++u)
+      if (u < n && on[o]) v[o][u] = g0[u * HW + g[o]];
+  }
+  PS_UNROLL
+  for (int o = 0; o < kBitsOwn; ++o) {
+    PS_UNROLL
+    for (int u = 0; u < kBitsGroup; ++u)
+      if (u < n && on[o]) slots[u * stride + sl[o]] = static_cast<at::opmath_type<T>>(v[o][u]);
   }
 }
 
@@ -470,6 +484,28 @@ __global__ void __launch_bounds__(kBitsThreads)
     for (int64_t j0 = 0; j0 < C + 1; j0 += ppc) {
       const int np = static_cast<int>(C + 1 - j0 < ppc ? C + 1 - j0 : ppc);
       const BitsChunk K = bits_chunk(C, j0, np);
+      // the fillable pixels' gradients into their slots, kBitsOwn pixels x kBitsGroup planes of loads at a time
+      for (int base = threadIdx.x; base < R.RH * kBitsRegionW; base += kBitsOwn * kBitsThreads) {
+        bool on[kBitsOwn];
+        int64_t g[kBitsOwn];
+        int sl[kBitsOwn];
+        PS_UNROLL
+        for (int o = 0; o < kBitsOwn; ++o) {
+          const int idx = base + o * kBitsThreads;
+          const int r = idx / kBitsRegionW, c = idx % kBitsRegionW, w = idx / 32;
+          on[o] = idx < R.RH * kBitsRegionW && (((DF[w] & ~D0[w]) >> (c & 31)) & 1u);
+          g[o] = on[o] ? R.offset(r, c, W) : 0;
+          sl[o] = on[o] ? bits_slot(DF, D0, P, r, c) : 0;
+        }
+        for (int j = 0; j < K.n_img; j += kBitsGroup) {
+          const int ng = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
+          bits_preload<img_t>(grad + (R.b * C + j0 + j) * HW, HW, ng, bits_values<img_t>(vals, j, count, slot),
+                              count * slot / int64_t(sizeof(ia)), on, g, sl);
+        }
+        if (K.has_disp)
+          bits_preload<disp_t>(grad_d + R.b * HW, HW, 1, bits_values<disp_t>(vals, K.n_img, count, slot), 0, on, g, sl);
+      }
+      __syncthreads();
       for (int k = F; k >= 1; --k) {  // pass k writes the slots of level k and reads those of level k + 1
         const uint32_t* Dk = D + k * R.NW;
         const uint32_t* Dp = D + (k - 1) * R.NW;
@@ -482,12 +518,11 @@ __global__ void __launch_bounds__(kBitsThreads)
           for (int j = 0; j < K.n_img; j += kBitsGroup) {
             const int ng = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
             ia* sp = bits_values<img_t>(vals, j, count, slot);
-            bits_transposed_group<img_t>(grad + (R.b * C + j0 + j) * HW, HW, ng, sp, count * slot / int64_t(sizeof(ia)), R, W, D0, DF, P, r, c, m_above,
-                                         n, s);
+            bits_transposed_group<img_t>(ng, sp, count * slot / int64_t(sizeof(ia)), D0, DF, P, r, c, m_above, n, s);
           }
           if (K.has_disp) {
             da* sp = bits_values<disp_t>(vals, K.n_img, count, slot);
-            bits_transposed_group<disp_t>(grad_d + R.b * HW, HW, 1, sp, 0, R, W, D0, DF, P, r, c, m_above, n, s);
+            bits_transposed_group<disp_t>(1, sp, 0, D0, DF, P, r, c, m_above, n, s);
           }
         }
         __syncthreads();
