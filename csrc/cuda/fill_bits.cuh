@@ -2,9 +2,9 @@
 // one for all transposed passes backward, and work only where there are fillable holes.
 //
 // Why: in a rendered batch about a tenth of the pixels are holes and under 1 % per level are filled by one pass
-// (8x3x256x512, the benchmark's scenes: 10.8 % holes, 0.7 % per level, 8 % left unfilled). Kernels that visit
-// every pixel once per pass (pixel, group) or every pixel of a dense tile once per pass (tile) spend their time
-// on pixels that have nothing to do. Here a block takes a tile of kBitsTH x kBitsTW pixels and
+// (8x3x256x512, the benchmark's scenes: 10.8 % holes, 0.7 % per level, 8 % left unfilled), while the other
+// variants visit every pixel once per pass (pixel, group) or every pixel of a dense tile (tile). Here a block
+// takes a tile of kBitsTH x kBitsTW pixels and
 //   1. reads the hole mask of the tile and a halo into bit masks, one 32-bit word per 32 columns
 //      (kBitsRegionW columns: one word of halo on each side, so the column halo is 32 >= 2F + 1);
 //   2. grows the landed pixels by one pixel per pass with word operations: D_k = the pixels within chessboard
@@ -17,7 +17,8 @@
 // The halo is F rows forward and 2F + 1 backward (fill_tiles.cuh explains the depths). Blocks whose tile has no
 // hole (forward) or no hole within one pixel (backward) leave after the masks. Arithmetic, operand order and
 // rounding are those of render_common.h, so the results are bitwise those of the CPU kernel and of the other
-// CUDA variants (tests/test_render.py, tests/test_cuda_tiles_emulated.py).
+// CUDA variants (tests/test_render.py, tests/test_cuda_tiles_emulated.py). Timings: docs/benchmarks.md ("The
+// bits variant"); the first version, without the grouped loads below, was slower than the pixel kernels.
 #pragma once
 
 #include <ATen/OpMathType.h>
@@ -194,8 +195,9 @@ __device__ __forceinline__ at::opmath_type<T>* bits_values(unsigned char* vals, 
 }
 
 // Global loads are issued in groups before any of them is used: a thread that loads, adds and loads again waits
-// for memory once per load, and in a tile with a run of holes those waits, not the bytes, set the time (the first
-// version of these kernels took 183 us forward at 8x3x256x512 that way). kBitsGroup planes at a time.
+// for memory once per load, and in a tile with a run of holes those waits, not the bytes, would set the time. The
+// first version of these kernels, which loaded that way, took 183 us forward at 8x3x256x512 (docs/benchmarks.md
+// reads it as those waits; not yet profiled). kBitsGroup planes at a time.
 constexpr int kBitsGroup = 4;
 
 // Planes [j, j + n) of a chunk that starts at plane j0: the image planes among them, then the disparity plane.

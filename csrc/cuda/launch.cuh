@@ -25,8 +25,10 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //   tile:  all passes of a 32x32 tile in one block, in shared memory (fill_tiles.cuh), for fill_iters <= 8
 //          (larger fill_iters use the pixel kernels);
 //   group: one launch per pass, each thread scans 16 pixels (the first CUDA kernels).
-// On one H100 the pixel kernels have the fastest forward at every benchmark shape, and all three backwards are
-// within 3 % at the training size (docs/benchmarks.md). Read at every call, so tests can switch it.
+// On one H100 the pixel kernels have the fastest forward at every benchmark shape, and the pixel, group and tile
+// backwards are within 3 % at the training size; the first bits kernels were slower than pixel except for the
+// backward at 16x3x1024x2048, and their batched-load version is not yet timed (docs/benchmarks.md). Read at
+// every call, so tests can switch it.
 enum class FillMode { kGroup, kPixel, kTile, kBits };
 
 inline FillMode cuda_fill_mode() {
