@@ -216,6 +216,20 @@ PS_HD void fill_backward_pixel(const scalar_t* grad, acc_t* extra, int64_t C, in
   eflag[p] = 1;
 }
 
+// The final gather's sum at a source pixel, in this order (every backend): its target's gradient gq when it won,
+// plus the target's extra gradient eq when it has one, plus the gradient gp at its own position when that
+// position was left unfilled and took the source pixel.
+template <typename acc_t>
+PS_HD acc_t gather_sum(bool won, acc_t gq, bool ext, acc_t eq, bool fallback, acc_t gp) {
+  acc_t s = acc_t(0);
+  if (won) {
+    s = gq;
+    if (ext) s += eq;
+  }
+  if (fallback) s += gp;
+  return s;
+}
+
 // Final backward gather at source pixel p = (y, x): a winning source (t >= 0) receives the total gradient of
 // its target t; an unfilled target at p itself (filled from the source) adds its own gradient.
 template <typename scalar_t, typename acc_t>
@@ -228,13 +242,10 @@ PS_HD void gather_backward_pixel(const scalar_t* grad, const acc_t* extra, scala
   const bool fallback = F > 0 && level[p] == kUnfilled;
   const bool ext = won && eflag[q] != 0;
   for (int64_t c = 0; c < C; ++c) {
-    acc_t s = acc_t(0);
-    if (won) {
-      s = static_cast<acc_t>(grad[c * HW + q]);
-      if (ext) s += extra[c * HW + q];
-    }
-    if (fallback) s += static_cast<acc_t>(grad[c * HW + p]);
-    out[c * HW + p] = static_cast<scalar_t>(s);
+    const acc_t gq = won ? static_cast<acc_t>(grad[c * HW + q]) : acc_t(0);
+    const acc_t eq = ext ? extra[c * HW + q] : acc_t(0);
+    const acc_t gp = fallback ? static_cast<acc_t>(grad[c * HW + p]) : acc_t(0);
+    out[c * HW + p] = static_cast<scalar_t>(gather_sum(won, gq, ext, eq, fallback, gp));
   }
 }
 

@@ -61,38 +61,21 @@ def assert_bitwise(a, b, name):
 
 
 @pytest.mark.parametrize("case", range(len(CASES)))
-def test_tile_kernels_match_cpu_kernel(harness, case):
+@pytest.mark.parametrize("variant", ["tile", "bits"])
+def test_emulated_kernels_match_cpu_kernel(harness, variant, case):
+    """fill_tiles.cuh (variant tile) or fill_bits.cuh (bits), forward and backward, bitwise against the CPU kernel."""
+    bits = variant == "bits"
     shape, kind, baseline, fill_iters, dtype = CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
     out, rdisp, hole, valid = [t.clone() for t in torch.ops.pseudostereo.render(image, disp, baseline, 0)]
     if fill_iters > 0:
         assert hole.any(), "a case without holes tests nothing"
-        harness.fill_fwd(image, disp, out, rdisp, hole, fill_iters)
-    assert_bitwise(out, ref[0], "rendered")
-    assert_bitwise(rdisp, ref[1], "rendered_disparity")
-
-    gen = torch.Generator().manual_seed(case)
-    g = torch.rand(image.shape, generator=gen).to(dtype)
-    gd = torch.rand(disp.shape, generator=gen).to(dtype)
-    gref = torch.ops.pseudostereo.render_backward(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
-    gemu = harness.fill_bwd(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
-    assert_bitwise(gemu[0], gref[0], "grad_image")
-    assert_bitwise(gemu[1], gref[1], "grad_disparity")
-
-
-@pytest.mark.parametrize("case", range(len(CASES)))
-def test_bits_kernels_match_cpu_kernel(harness, case):
-    shape, kind, baseline, fill_iters, dtype = CASES[case]
-    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
-    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    out, rdisp, hole, valid = [t.clone() for t in torch.ops.pseudostereo.render(image, disp, baseline, 0)]
-    if fill_iters > 0:
-        assert hole.any(), "a case without holes tests nothing"
-        # the CUDA splat leaves the holes unwritten for this kernel, which must write every one of them
+        # the bits fill runs after a splat that leaves the holes unwritten, so it must write every one of them;
+        # neither kernel may read a hole's value before writing it
         out.masked_fill_(hole.expand_as(out), float("nan"))
         rdisp.masked_fill_(hole, float("nan"))
-        harness.bits_fwd(image, disp, out, rdisp, hole, fill_iters)
+        harness.fwd(image, disp, out, rdisp, hole, fill_iters, bits)
     assert_bitwise(out, ref[0], "rendered")
     assert_bitwise(rdisp, ref[1], "rendered_disparity")
 
@@ -100,6 +83,6 @@ def test_bits_kernels_match_cpu_kernel(harness, case):
     g = torch.rand(image.shape, generator=gen).to(dtype)
     gd = torch.rand(disp.shape, generator=gen).to(dtype)
     gref = torch.ops.pseudostereo.render_backward(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
-    gemu = harness.bits_bwd(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
+    gemu = harness.bwd(g, gd, disp, ref[2], ref[3], baseline, fill_iters, bits)
     assert_bitwise(gemu[0], gref[0], "grad_image")
     assert_bitwise(gemu[1], gref[1], "grad_disparity")

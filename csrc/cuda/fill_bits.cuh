@@ -123,12 +123,28 @@ __device__ __forceinline__ int bits_slot(const uint32_t* DF, const uint32_t* D0,
   return static_cast<int>(P[w]) + __popc(DF[w] & ~D0[w] & below);
 }
 
+// The block's shared memory for a region: masks D_0..D_F, slot prefix P, row scan, then the value slots.
+struct BitsSmem {
+  uint32_t* D;
+  uint32_t* P;
+  int* rowsum;
+  unsigned char* vals;
+  __device__ BitsSmem(unsigned char* smem, const BitsRegion& R, int F)
+      : D(reinterpret_cast<uint32_t*>(smem)),
+        P(D + (F + 1) * R.NW),
+        rowsum(reinterpret_cast<int*>(P + R.NW)),
+        vals(smem + bits_fixed_bytes(F, R.halo)) {}
+};
+
 // Steps 1-3 for one region: D_0 (landed) from the hole mask; `test` words decide whether the block works on the
 // tile (the result, the same for all threads); then D_1..D_F and the slot prefix. Returns the number of slots,
 // or -1 when the tile has nothing to do.
 template <typename Test>
 __device__ __forceinline__ int bits_prepare(const BitsRegion& R, const bool* hole_plane, int64_t H, int64_t W, int F,
-                                            uint32_t* D, uint32_t* P, int* rowsum, Test test) {
+                                            const BitsSmem& S, Test test) {
+  uint32_t* D = S.D;
+  uint32_t* P = S.P;
+  int* rowsum = S.rowsum;
   int any = 0;
   for (int w = threadIdx.x; w < R.NW; w += kBitsThreads) {
     const int r = w / kBitsRowWords, j = w % kBitsRowWords;
@@ -302,13 +318,13 @@ __global__ void __launch_bounds__(kBitsThreads)
   const int64_t tiles = B * tiles_y * tiles_x, HW = H * W;
   for (int64_t tile = blockIdx.x; tile < tiles; tile += gridDim.x) {
     const BitsRegion R(tile, tiles_y, tiles_x, F);
-    uint32_t* D = reinterpret_cast<uint32_t*>(bits_smem);
-    uint32_t* P = D + (F + 1) * R.NW;
-    int* rowsum = reinterpret_cast<int*>(P + R.NW);
-    unsigned char* vals = bits_smem + bits_fixed_bytes(F, R.halo);
+    const BitsSmem S(bits_smem, R, F);
+    const uint32_t* D = S.D;
+    const uint32_t* P = S.P;
+    unsigned char* vals = S.vals;
     const int halo = R.halo;
     // works when the tile (rows [halo, halo + TH), words 1 and 2) has a hole
-    const int count = bits_prepare(R, hole + R.b * HW, H, W, F, D, P, rowsum, [halo](int r, int j, uint32_t holes) {
+    const int count = bits_prepare(R, hole + R.b * HW, H, W, F, S, [halo](int r, int j, uint32_t holes) {
       return r >= halo && r < halo + kBitsTH && (j == 1 || j == 2) && holes != 0u;
     });
     if (count < 0) continue;
@@ -450,13 +466,13 @@ __global__ void __launch_bounds__(kBitsThreads)
   const int64_t tiles = B * tiles_y * tiles_x, HW = H * W;
   for (int64_t tile = blockIdx.x; tile < tiles; tile += gridDim.x) {
     const BitsRegion R(tile, tiles_y, tiles_x, 2 * F + 1);
-    uint32_t* D = reinterpret_cast<uint32_t*>(bits_smem);
-    uint32_t* P = D + (F + 1) * R.NW;
-    int* rowsum = reinterpret_cast<int*>(P + R.NW);
-    unsigned char* vals = bits_smem + bits_fixed_bytes(F, R.halo);
+    const BitsSmem S(bits_smem, R, F);
+    const uint32_t* D = S.D;
+    const uint32_t* P = S.P;
+    unsigned char* vals = S.vals;
     const int halo = R.halo;
     // works when a hole lies within one pixel of the tile: rows [halo - 1, halo + TH], columns [31, 96]
-    const int count = bits_prepare(R, hole + R.b * HW, H, W, F, D, P, rowsum, [halo](int r, int j, uint32_t holes) {
+    const int count = bits_prepare(R, hole + R.b * HW, H, W, F, S, [halo](int r, int j, uint32_t holes) {
       if (r < halo - 1 || r > halo + kBitsTH) return false;
       const uint32_t near = j == 0 ? 0x80000000u : (j == kBitsRowWords - 1 ? 1u : 0xffffffffu);
       return (holes & near) != 0u;
@@ -618,22 +634,14 @@ __global__ void gather_rows_smem_kernel(const img_t* __restrict__ grad, const di
           const unsigned char* row = vals + static_cast<size_t>(j) * W * slot;
           if (pl < C) {
             const ia* g = reinterpret_cast<const ia*>(row);
-            ia s = ia(0);  // render_common.h's gather_backward_pixel, in its order
-            if (won) {
-              s = g[t];
-              if (ext) s += extra[(b * C + pl) * HW + y * W + t];
-            }
-            if (fallback) s += g[x];
-            gimg[(b * C + pl) * HW + y * W + x] = static_cast<img_t>(s);
+            const ia eq = ext ? extra[(b * C + pl) * HW + y * W + t] : ia(0);
+            gimg[(b * C + pl) * HW + y * W + x] =
+                static_cast<img_t>(gather_sum(won, won ? g[t] : ia(0), ext, eq, fallback, g[x]));
           } else {
             const da* g = reinterpret_cast<const da*>(row);
-            da s = da(0);
-            if (won) {
-              s = g[t];
-              if (ext) s += extra_d[b * HW + y * W + t];
-            }
-            if (fallback) s += g[x];
-            gdisp[b * HW + y * W + x] = static_cast<disp_t>(s);
+            const da eq = ext ? extra_d[b * HW + y * W + t] : da(0);
+            gdisp[b * HW + y * W + x] =
+                static_cast<disp_t>(gather_sum(won, won ? g[t] : da(0), ext, eq, fallback, g[x]));
           }
         }
       }

@@ -431,22 +431,11 @@ __global__ void gather_rows_kernel(const img_t* __restrict__ grad, const disp_t*
         PS_UNROLL
         for (int u = 0; u < kGatherGroup; ++u) {
           if (c0 + u >= C) break;
-          ia s = ia(0);  // render_common.h's gather_backward_pixel, in its order
-          if (won) {
-            s = gq[u];
-            if (ext) s += eq[u];
-          }
-          if (fallback) s += gp[u];
-          gimg[(b * C + c0 + u) * HW + p] = static_cast<img_t>(s);
+          gimg[(b * C + c0 + u) * HW + p] = static_cast<img_t>(gather_sum(won, gq[u], ext, eq[u], fallback, gp[u]));
         }
       }
-      da s = da(0);
-      if (won) {
-        s = gdq;
-        if (ext) s += extra_d[bd + q];
-      }
-      if (fallback) s += gdp;
-      gdisp[bd + p] = static_cast<disp_t>(s);
+      const da edq = ext ? extra_d[bd + q] : da(0);
+      gdisp[bd + p] = static_cast<disp_t>(gather_sum(won, gdq, ext, edq, fallback, gdp));
     }
   }
 }

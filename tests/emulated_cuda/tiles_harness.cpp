@@ -7,10 +7,10 @@
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
 namespace pseudostereo {
-// the block's dynamic shared memory (fill_tiles.cuh declares it extern in each kernel)
-alignas(16) unsigned char tile_smem[64 * 1024];
-alignas(16) unsigned char bits_smem[96 * 1024];  // fill_bits.cuh's
-alignas(16) unsigned char gather_smem[48 * 1024];
+// the block's dynamic shared memory (the kernels declare it extern)
+alignas(16) unsigned char tile_smem[64 * 1024];    // fill_tiles.cuh
+alignas(16) unsigned char bits_smem[96 * 1024];    // fill_bits.cuh's fill kernels
+alignas(16) unsigned char gather_smem[48 * 1024];  // fill_bits.cuh's row gather
 }  // namespace pseudostereo
 using namespace pseudostereo;
 
@@ -24,13 +24,24 @@ void run_block(int threads, F f) {
   for (auto& t : ts) t.join();
 }
 
-// Forward fill: out and rdisp hold the splat (render with fill_iters=0) and are filled in place.
-void fill_fwd(at::Tensor image, at::Tensor disp, at::Tensor out, at::Tensor rdisp, at::Tensor hole, int64_t F) {
+// Forward fill: out and rdisp hold the splat (render with fill_iters=0) and are filled in place, by the tile
+// kernel or (bits) the bits kernel.
+void fwd(at::Tensor image, at::Tensor disp, at::Tensor out, at::Tensor rdisp, at::Tensor hole, int64_t F, bool bits) {
   const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
     using img_t = scalar_t;
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
       using disp_t = scalar_t;
+      if (bits) {
+        const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, F);
+        TORCH_CHECK(L.smem <= sizeof(bits_smem), "bits tile needs ", L.smem, " bytes of shared memory");
+        run_block(kBitsThreads, [&] {
+          fill_bits_kernel<img_t, disp_t>(image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(),
+                                          rdisp.data_ptr<disp_t>(), hole.data_ptr<bool>(), B, C, H, W, F,
+                                          L.values_bytes, L.slot);
+        });
+        return;
+      }
       const TileLaunch L = tile_launch<img_t, disp_t>(B, C, H, W, F, 1);
       TORCH_CHECK(L.smem <= sizeof(tile_smem), "tile needs ", L.smem, " bytes of shared memory");
       run_block(kTileThreads, [&] {
@@ -42,65 +53,10 @@ void fill_fwd(at::Tensor image, at::Tensor disp, at::Tensor out, at::Tensor rdis
   });
 }
 
-// Backward: the tile kernel, then the row gather. Returns (grad_image, grad_disparity).
-std::vector<at::Tensor> fill_bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole, at::Tensor valid,
-                                 double baseline, int64_t F) {
-  const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
-  at::Tensor gimg = at::empty_like(grad), gdisp = at::empty_like(grad_d);
-  // 77: not written
-  at::Tensor flags = at::full({B, 1, H, W}, 77, hole.options().dtype(at::kByte));
-  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "i", [&] {
-    using img_t = scalar_t;
-    using ia = at::opmath_type<img_t>;
-    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
-      using disp_t = scalar_t;
-      using da = at::opmath_type<disp_t>;
-      // NaN where not written: a read of an unwritten extra gradient shows in the result
-      at::Tensor e = at::full({B, C, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
-      at::Tensor ed = at::full({B, 1, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<da>::value));
-      if (F > 0) {
-        const TileLaunch L = tile_launch<img_t, disp_t>(B, C, H, W, 2 * F + 1, 2);
-        TORCH_CHECK(L.smem <= sizeof(tile_smem), "tile needs ", L.smem, " bytes of shared memory");
-        run_block(kTileThreads, [&] {
-          fill_backward_tiles_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(),
-                                                    e.data_ptr<ia>(), ed.data_ptr<da>(), hole.data_ptr<bool>(),
-                                                    flags.data_ptr<uint8_t>(), B, C, H, W, F, L.planes_per_chunk,
-                                                    L.slot);
-        });
-        TORCH_CHECK(!(flags == 77).any().item<bool>(), "flags not all written");
-      }
-      run_block(kTileThreads, [&] {
-        gather_rows_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e.data_ptr<ia>(),
-                                          ed.data_ptr<da>(), disp.data_ptr<disp_t>(), valid.data_ptr<bool>(),
-                                          F > 0 ? flags.data_ptr<uint8_t>() : nullptr, gimg.data_ptr<img_t>(),
-                                          gdisp.data_ptr<disp_t>(), B * H, C, H, W, static_cast<float>(baseline));
-      });
-    });
-  });
-  return {gimg, gdisp};
-}
-
-// Bits forward: out and rdisp hold the splat with its holes unwritten (the caller sets them to NaN), filled here.
-void bits_fwd(at::Tensor image, at::Tensor disp, at::Tensor out, at::Tensor rdisp, at::Tensor hole, int64_t F) {
-  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
-  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
-    using img_t = scalar_t;
-    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
-      using disp_t = scalar_t;
-      const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, F);
-      TORCH_CHECK(L.smem <= sizeof(bits_smem), "bits tile needs ", L.smem, " bytes of shared memory");
-      run_block(kBitsThreads, [&] {
-        fill_bits_kernel<img_t, disp_t>(image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(),
-                                        rdisp.data_ptr<disp_t>(), hole.data_ptr<bool>(), B, C, H, W, F,
-                                        L.values_bytes, L.slot);
-      });
-    });
-  });
-}
-
-// Bits backward: the bits kernel, then the row gather. Returns (grad_image, grad_disparity).
-std::vector<at::Tensor> bits_bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole, at::Tensor valid,
-                                 double baseline, int64_t F) {
+// Backward: the tile (or bits) kernel, then the row gather (bits: the shared-memory one, with room for two
+// planes per chunk, so that most cases take several chunks). Returns (grad_image, grad_disparity).
+std::vector<at::Tensor> bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole, at::Tensor valid,
+                            double baseline, int64_t F, bool bits) {
   const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
   at::Tensor gimg = at::empty_like(grad), gdisp = at::empty_like(grad_d);
   at::Tensor flags = at::full({B, 1, H, W}, 77, hole.options().dtype(at::kByte));  // 77: not written
@@ -113,25 +69,41 @@ std::vector<at::Tensor> bits_bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor 
       // NaN where not written: a read of an unwritten extra gradient shows in the result
       at::Tensor e = at::full({B, C, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
       at::Tensor ed = at::full({B, 1, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<da>::value));
-      if (F > 0) {
+      uint8_t* fl = F > 0 ? flags.data_ptr<uint8_t>() : nullptr;
+      if (F > 0 && bits) {
         const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, 2 * F + 1);
         TORCH_CHECK(L.smem <= sizeof(bits_smem), "bits tile needs ", L.smem, " bytes of shared memory");
         run_block(kBitsThreads, [&] {
           fill_bits_backward_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(),
-                                                   e.data_ptr<ia>(), ed.data_ptr<da>(), hole.data_ptr<bool>(),
-                                                   flags.data_ptr<uint8_t>(), B, C, H, W, F, L.values_bytes, L.slot);
+                                                   e.data_ptr<ia>(), ed.data_ptr<da>(), hole.data_ptr<bool>(), fl, B,
+                                                   C, H, W, F, L.values_bytes, L.slot);
         });
-        TORCH_CHECK(!(flags == 77).any().item<bool>(), "flags not all written");
+      } else if (F > 0) {
+        const TileLaunch L = tile_launch<img_t, disp_t>(B, C, H, W, 2 * F + 1, 2);
+        TORCH_CHECK(L.smem <= sizeof(tile_smem), "tile needs ", L.smem, " bytes of shared memory");
+        run_block(kTileThreads, [&] {
+          fill_backward_tiles_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(),
+                                                    e.data_ptr<ia>(), ed.data_ptr<da>(), hole.data_ptr<bool>(), fl,
+                                                    B, C, H, W, F, L.planes_per_chunk, L.slot);
+        });
       }
-      // a limit of two 8-byte planes per row, so that most cases run the gather in several chunks of planes
-      const GatherLaunch G = gather_launch<img_t, disp_t>(C, W, (W * 5 + 15) / 16 * 16 + 2 * W * 8);
-      TORCH_CHECK(G.planes_per_chunk > 0 && G.smem <= sizeof(gather_smem), "a row does not fit the gather");
-      run_block(kBitsThreads, [&] {
-        gather_rows_smem_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e.data_ptr<ia>(),
-                                               ed.data_ptr<da>(), disp.data_ptr<disp_t>(), valid.data_ptr<bool>(),
-                                               F > 0 ? flags.data_ptr<uint8_t>() : nullptr, gimg.data_ptr<img_t>(),
-                                               gdisp.data_ptr<disp_t>(), B * H, C, H, W, static_cast<float>(baseline),
-                                               G.planes_per_chunk, G.slot);
+      if (F > 0) TORCH_CHECK(!(flags == 77).any().item<bool>(), "flags not all written");
+      if (bits) {
+        const GatherLaunch G = gather_launch<img_t, disp_t>(C, W, (W * 5 + 15) / 16 * 16 + 2 * W * 8);
+        TORCH_CHECK(G.planes_per_chunk > 0 && G.smem <= sizeof(gather_smem), "a row does not fit the gather");
+        run_block(kBitsThreads, [&] {
+          gather_rows_smem_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e.data_ptr<ia>(),
+                                                 ed.data_ptr<da>(), disp.data_ptr<disp_t>(), valid.data_ptr<bool>(), fl,
+                                                 gimg.data_ptr<img_t>(), gdisp.data_ptr<disp_t>(), B * H, C, H, W,
+                                                 static_cast<float>(baseline), G.planes_per_chunk, G.slot);
+        });
+        return;
+      }
+      run_block(kTileThreads, [&] {
+        gather_rows_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e.data_ptr<ia>(),
+                                          ed.data_ptr<da>(), disp.data_ptr<disp_t>(), valid.data_ptr<bool>(), fl,
+                                          gimg.data_ptr<img_t>(), gdisp.data_ptr<disp_t>(), B * H, C, H, W,
+                                          static_cast<float>(baseline));
       });
     });
   });
@@ -139,8 +111,6 @@ std::vector<at::Tensor> bits_bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor 
 }
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
-  m.def("fill_fwd", &fill_fwd);
-  m.def("fill_bwd", &fill_bwd);
-  m.def("bits_fwd", &bits_fwd);
-  m.def("bits_bwd", &bits_bwd);
+  m.def("fwd", &fwd);
+  m.def("bwd", &bwd);
 }
