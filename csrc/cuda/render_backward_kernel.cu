@@ -5,8 +5,9 @@
 //   2. fill_backward_kernel (k = F..1): transposed hole filling into an fp32/fp64 scratch buffer.
 //   3. gather_backward_kernel: each winning source pixel gathers the gradient of its target.
 // With PSEUDOSTEREO_CUDA_FILL=tile (launch.cuh), fill_backward_tiles_kernel replaces 1-2 and gather_rows_kernel
-// replaces 3 (fill_tiles.cuh); with bits, fill_bits_backward_kernel (fill_bits.cuh) replaces 1-2 and
-// gather_rows_kernel 3. The results are bitwise the same.
+// replaces 3 (fill_tiles.cuh); with bits, fill_bits_backward_kernel replaces 1-2 and gather_rows_smem_kernel 3
+// (fill_bits.cuh; gather_rows_kernel where one plane of a row does not fit 48 KB). The results are bitwise the
+// same.
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <ATen/OpMathType.h>
@@ -103,8 +104,8 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const int F = effective_fill_iters(fill_iters, H, W);
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
   const FillMode mode = cuda_fill_mode();
-  // tile mode: one tile kernel for all passes (F <= kTileMaxFill) and a row gather; otherwise levels, F passes
-  // and a pixel gather
+  // tile and bits modes: one kernel for all passes (F <= kTileMaxFill, kBitsMaxFill) and a row gather;
+  // otherwise levels, F passes and a pixel gather
   const bool tiles = (mode == FillMode::kTile && F <= kTileMaxFill) || (mode == FillMode::kBits && F <= kBitsMaxFill);
   const bool bits = mode == FillMode::kBits;  // with tiles: the bits kernel, not the tile kernel, before the gather
   const bool early_exit = mode != FillMode::kGroup;  // tile mode beyond kTileMaxFill passes: per pixel
