@@ -26,7 +26,7 @@
 #include <algorithm>
 #include <cstdint>
 
-#include "cuda/fill_tiles.cuh"  // kHasExtra, kFallback (the flags the row gather reads)
+#include "cuda/fill_tiles.cuh"  // chunk_at, and kHasExtra / kFallback (the flags the row gather reads)
 #include "render_common.h"
 
 namespace pseudostereo {
@@ -175,7 +175,8 @@ __device__ __forceinline__ int bits_prepare(const BitsRegion& R, const bool* hol
   const uint32_t* DF = D + F * R.NW;
   int own = 0;
   if (threadIdx.x < R.RH) {
-    for (int j = 0; j < kBitsRowWords; ++j) own += __popc(DF[threadIdx.x * kBitsRowWords + j] & ~D[threadIdx.x * kBitsRowWords + j]);
+    const int w0 = threadIdx.x * kBitsRowWords;
+    for (int j = 0; j < kBitsRowWords; ++j) own += __popc(DF[w0 + j] & ~D[w0 + j]);
     rowsum[threadIdx.x] = own;
   }
   __syncthreads();
@@ -216,37 +217,20 @@ __device__ __forceinline__ at::opmath_type<T>* bits_values(unsigned char* vals, 
 // reads it as those waits; not yet profiled). kBitsGroup planes at a time.
 constexpr int kBitsGroup = 4;
 
-// Planes [j, j + n) of a chunk that starts at plane j0: the image planes among them, then the disparity plane.
-struct BitsChunk {
-  int n_img;      // image planes in the chunk: j0 .. j0 + n_img - 1
-  bool has_disp;  // the chunk ends with the disparity plane (plane C)
-};
-__device__ __forceinline__ BitsChunk bits_chunk(int64_t C, int64_t j0, int np) {
-  const int64_t img = C - j0 < np ? (C - j0 > 0 ? C - j0 : 0) : np;
-  return {static_cast<int>(img), j0 + np == C + 1};
-}
-
 // ---- forward ----
 
-// The mean of the neighbours in m (levels < k) of region pixel (r, c), as fill_mean computes it: landed
-// neighbours from `plane` (the splat's values), filled ones from their slots.
+// Pass k >= 2 at region pixel (r, c): the mean of its neighbours in m (level k - 1, so all filled: a pixel with a
+// landed neighbour has level 1), from their slots, as fill_mean computes it.
 template <typename T>
-__device__ __forceinline__ at::opmath_type<T> bits_mean(const T* plane, const at::opmath_type<T>* v,
-                                                        const BitsRegion& R, int64_t W, const uint32_t* D0,
+__device__ __forceinline__ at::opmath_type<T> bits_mean(const at::opmath_type<T>* v, const uint32_t* D0,
                                                         const uint32_t* DF, const uint32_t* P, int r, int c,
                                                         uint32_t m) {
   using acc_t = at::opmath_type<T>;
   const acc_t n = static_cast<acc_t>(__popc(m));
   acc_t s = acc_t(0);
   PS_UNROLL
-  for (int q = 0; q < 8; ++q) {
-    if (!((m >> q) & 1u)) continue;
-    const int rr = r + nb_dy(q), cc = c + nb_dx(q);
-    if (bit_at(D0, R.RH, rr, cc))
-      s += static_cast<acc_t>(plane[R.offset(rr, cc, W)]);
-    else
-      s += v[bits_slot(DF, D0, P, rr, cc)];
-  }
+  for (int q = 0; q < 8; ++q)
+    if ((m >> q) & 1u) s += v[bits_slot(DF, D0, P, r + nb_dy(q), c + nb_dx(q))];
   return static_cast<acc_t>(static_cast<T>(s / n));  // stored in T between passes, as in fill_mean
 }
 
@@ -331,9 +315,10 @@ __global__ void __launch_bounds__(kBitsThreads)
     const uint32_t* D0 = D;
     const uint32_t* DF = D + F * R.NW;
     const int ppc = bits_planes(C, count, values_bytes, slot);
+    const int64_t istride = int64_t(count) * slot / int64_t(sizeof(ia));  // between image planes' slots
     for (int64_t j0 = 0; j0 < C + 1; j0 += ppc) {
-      const int np = static_cast<int>(C + 1 - j0 < ppc ? C + 1 - j0 : ppc);
-      const BitsChunk K = bits_chunk(C, j0, np);
+      const Chunk K = chunk_at(C, j0, ppc);  // fill_tiles.cuh
+      const int np = K.np;
       for (int k = 1; k <= F; ++k) {  // pass k writes the slots of level k and reads those of level k - 1
         const uint32_t* Dk = D + k * R.NW;
         const uint32_t* Dp = D + (k - 1) * R.NW;
@@ -346,9 +331,9 @@ __global__ void __launch_bounds__(kBitsThreads)
             for (int j = 0; j < K.n_img; j += kBitsGroup) {
               const int n = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
               ia* sp = bits_values<img_t>(vals, j, count, slot);
-              bits_mean_landed<img_t>(out + (R.b * C + j0 + j) * HW, HW, n, sp, count * slot / int64_t(sizeof(ia)), R, W, r, c, m, s);
+              bits_mean_landed<img_t>(out + (R.b * C + j0 + j) * HW, HW, n, sp, istride, R, W, r, c, m, s);
             }
-            if (K.has_disp) {
+            if (K.n_img < np) {
               da* sp = bits_values<disp_t>(vals, K.n_img, count, slot);
               bits_mean_landed<disp_t>(rdisp + R.b * HW, HW, 1, sp, 0, R, W, r, c, m, s);
             }
@@ -357,10 +342,10 @@ __global__ void __launch_bounds__(kBitsThreads)
           for (int j = 0; j < np; ++j) {  // no landed neighbour: shared memory only
             if (j < K.n_img) {
               auto* v = bits_values<img_t>(vals, j, count, slot);
-              v[s] = bits_mean<img_t>(out + (R.b * C + j0 + j) * HW, v, R, W, D0, DF, P, r, c, m);
+              v[s] = bits_mean<img_t>(v, D0, DF, P, r, c, m);
             } else {
               auto* v = bits_values<disp_t>(vals, j, count, slot);
-              v[s] = bits_mean<disp_t>(rdisp + R.b * HW, v, R, W, D0, DF, P, r, c, m);
+              v[s] = bits_mean<disp_t>(v, D0, DF, P, r, c, m);
             }
           }
         }
@@ -391,9 +376,9 @@ __global__ void __launch_bounds__(kBitsThreads)
         const int n = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
         ia* sp = bits_values<img_t>(vals, j, count, slot);
         const int64_t off = (R.b * C + j0 + j) * HW;
-        bits_write_back<img_t>(out + off, image + off, HW, n, sp, count * slot / int64_t(sizeof(ia)), kind, g, sl);
+        bits_write_back<img_t>(out + off, image + off, HW, n, sp, istride, kind, g, sl);
       }
-      if (K.has_disp) {
+      if (K.n_img < np) {
         da* sp = bits_values<disp_t>(vals, K.n_img, count, slot);
         bits_write_back<disp_t>(rdisp + R.b * HW, disp + R.b * HW, HW, 1, sp, 0, kind, g, sl);
       }
@@ -499,9 +484,10 @@ __global__ void __launch_bounds__(kBitsThreads)
       flags[R.b * HW + R.offset(r, c, W)] = f;
     }
     const int ppc = bits_planes(C, count, values_bytes, slot);
+    const int64_t istride = int64_t(count) * slot / int64_t(sizeof(ia));  // between image planes' slots
     for (int64_t j0 = 0; j0 < C + 1; j0 += ppc) {
-      const int np = static_cast<int>(C + 1 - j0 < ppc ? C + 1 - j0 : ppc);
-      const BitsChunk K = bits_chunk(C, j0, np);
+      const Chunk K = chunk_at(C, j0, ppc);  // fill_tiles.cuh
+      const int np = K.np;
       // the fillable pixels' gradients into their slots, kBitsOwn pixels x kBitsGroup planes of loads at a time
       for (int base = threadIdx.x; base < R.RH * kBitsRegionW; base += kBitsOwn * kBitsThreads) {
         bool on[kBitsOwn];
@@ -518,9 +504,9 @@ __global__ void __launch_bounds__(kBitsThreads)
         for (int j = 0; j < K.n_img; j += kBitsGroup) {
           const int ng = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
           bits_preload<img_t>(grad + (R.b * C + j0 + j) * HW, HW, ng, bits_values<img_t>(vals, j, count, slot),
-                              count * slot / int64_t(sizeof(ia)), on, g, sl);
+                              istride, on, g, sl);
         }
-        if (K.has_disp)
+        if (K.n_img < np)
           bits_preload<disp_t>(grad_d + R.b * HW, HW, 1, bits_values<disp_t>(vals, K.n_img, count, slot), 0, on, g, sl);
       }
       __syncthreads();
@@ -536,9 +522,9 @@ __global__ void __launch_bounds__(kBitsThreads)
           for (int j = 0; j < K.n_img; j += kBitsGroup) {
             const int ng = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
             ia* sp = bits_values<img_t>(vals, j, count, slot);
-            bits_transposed_group<img_t>(ng, sp, count * slot / int64_t(sizeof(ia)), D0, DF, P, r, c, m_above, n, s);
+            bits_transposed_group<img_t>(ng, sp, istride, D0, DF, P, r, c, m_above, n, s);
           }
-          if (K.has_disp) {
+          if (K.n_img < np) {
             da* sp = bits_values<disp_t>(vals, K.n_img, count, slot);
             bits_transposed_group<disp_t>(1, sp, 0, D0, DF, P, r, c, m_above, n, s);
           }
@@ -606,10 +592,10 @@ __global__ void gather_rows_smem_kernel(const img_t* __restrict__ grad, const di
       fl[x] = flags != nullptr ? flags[i] : uint8_t(0);
     }
     for (int64_t j0 = 0; j0 < C + 1; j0 += planes_per_chunk) {
-      const int np = static_cast<int>(C + 1 - j0 < planes_per_chunk ? C + 1 - j0 : planes_per_chunk);
-      const BitsChunk K = bits_chunk(C, j0, np);
+      const Chunk K = chunk_at(C, j0, planes_per_chunk);  // fill_tiles.cuh
+      const int np = K.np;
       for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {  // the planes' loads at x issued together
-        const disp_t dv = K.has_disp ? grad_d[b * HW + y * W + x] : disp_t(0);
+        const disp_t dv = K.n_img < np ? grad_d[b * HW + y * W + x] : disp_t(0);
         for (int j = 0; j < K.n_img; j += kBitsGroup) {
           const int n = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
           const img_t* src = grad + (b * C + j0 + j) * HW + y * W + x;
@@ -621,7 +607,8 @@ __global__ void gather_rows_smem_kernel(const img_t* __restrict__ grad, const di
           for (int u = 0; u < kBitsGroup; ++u)
             if (u < n) reinterpret_cast<ia*>(vals + static_cast<size_t>(j + u) * W * slot)[x] = static_cast<ia>(v[u]);
         }
-        if (K.has_disp) reinterpret_cast<da*>(vals + static_cast<size_t>(K.n_img) * W * slot)[x] = static_cast<da>(dv);
+        if (K.n_img < np)
+          reinterpret_cast<da*>(vals + static_cast<size_t>(K.n_img) * W * slot)[x] = static_cast<da>(dv);
       }
       __syncthreads();
       for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
