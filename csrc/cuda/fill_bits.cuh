@@ -18,7 +18,9 @@
 // hole (forward) or no hole within one pixel (backward) leave after the masks. Arithmetic, operand order and
 // rounding are those of render_common.h, so the results are bitwise those of the CPU kernel and of the other
 // CUDA variants (tests/test_render.py, tests/test_cuda_tiles_emulated.py). Timings: docs/benchmarks.md ("The
-// bits variant"); the first version, without the grouped loads below, was slower than the pixel kernels.
+// bits variant"): slower than the pixel kernels, with and without the grouped loads below. Nsight Compute puts
+// the time in instructions and barrier waits (the passes scan every region pixel for the few of their level;
+// 128 registers and 49 KB of shared memory allow 2 blocks per SM), not in memory.
 #pragma once
 
 #include <ATen/OpMathType.h>
@@ -211,10 +213,9 @@ __device__ __forceinline__ at::opmath_type<T>* bits_values(unsigned char* vals, 
   return reinterpret_cast<at::opmath_type<T>*>(vals + static_cast<size_t>(j) * count * slot);
 }
 
-// Global loads are issued in groups before any of them is used: a thread that loads, adds and loads again waits
-// for memory once per load, and in a tile with a run of holes those waits, not the bytes, would set the time. The
-// first version of these kernels, which loaded that way, took 183 us forward at 8x3x256x512 (docs/benchmarks.md
-// reads it as those waits; not yet profiled). kBitsGroup planes at a time.
+// Global loads are issued in groups before any of them is used, kBitsGroup planes at a time, so that a thread
+// does not wait for memory once per load. Measured: this took the forward at 8x3x256x512 from 212 us (H100,
+// loads used one by one) to 184 us (H200); load waits were not what set the time (docs/benchmarks.md).
 constexpr int kBitsGroup = 4;
 
 // ---- forward ----

@@ -26,9 +26,9 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //          (larger fill_iters use the pixel kernels);
 //   group: one launch per pass, each thread scans 16 pixels (the first CUDA kernels).
 // On one H100 the pixel kernels have the fastest forward at every benchmark shape, and the pixel, group and tile
-// backwards are within 3 % at the training size; the first bits kernels were slower than pixel except for the
-// backward at 16x3x1024x2048, and their batched-load version is not yet timed (docs/benchmarks.md). Read at
-// every call, so tests can switch it.
+// backwards are within 3 % at the training size; both versions of the bits kernels (H100, H200) were slower
+// than pixel except for the backward at 16x3x1024x2048, bound by instructions and barriers, not memory
+// (docs/benchmarks.md). Read at every call, so tests can switch it.
 enum class FillMode { kGroup, kPixel, kTile, kBits };
 
 inline FillMode cuda_fill_mode() {
