@@ -52,21 +52,21 @@ if [[ $PHASE == render || $PHASE == all ]]; then
   tail -2 "$LOGS/racecheck.txt"
 fi
 if [[ $PHASE == fill ]]; then
-  # the CUDA suite (includes the bitwise comparison of every variant with group), timings of the fill variants in
-  # BENCH_MODES (default: all four), kernel profiles under PROFILE_MODES (default: bits), then the sanitizers under
-  # each of SANITIZE_MODES (default: bits)
+  # the CUDA suite (includes the bitwise comparison of every variant with group), timings of the fill variants
+  # in BENCH_MODES (default: all five), kernel profiles under PROFILE_MODES (default: term pixel), then the
+  # sanitizers under each of SANITIZE_MODES (default: term bits)
   step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
   grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
-  for mode in ${BENCH_MODES:-bits pixel tile group}; do
+  for mode in ${BENCH_MODES:-term pixel bits tile group}; do
     step bench_render_$mode 90 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/bench_render.py --device cuda \
       --json "$LOGS/bench_render_$mode.json"
     tail -7 "$LOGS/bench_render_$mode.txt"
   done
-  for mode in ${PROFILE_MODES:-bits}; do
+  for mode in ${PROFILE_MODES:-term pixel}; do
     step profile_$mode 45 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/profile_render.py
     cat "$LOGS/profile_$mode.txt"
   done
-  for mode in ${SANITIZE_MODES:-bits}; do
+  for mode in ${SANITIZE_MODES:-term bits}; do
     step memcheck_$mode 80 env PSEUDOSTEREO_CUDA_FILL=$mode compute-sanitizer --tool memcheck --error-exitcode 3 \
       python benchmarks/sanitize_render.py
     tail -2 "$LOGS/memcheck_$mode.txt"

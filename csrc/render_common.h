@@ -216,6 +216,34 @@ PS_HD void fill_backward_pixel(const scalar_t* grad, acc_t* extra, int64_t C, in
   eflag[p] = 1;
 }
 
+// The transposed filling in "term" form (the CUDA pixel kernels): pass k (k = F .. 1) visits the level-k pixels q
+// only and stores T[q] = (grad[q] + E[q]) / n_q, where E[q] = the sum of T over q's level-(k+1) neighbours (in
+// neighbour order) and n_q = q's number of level-(k-1) neighbours. fill_backward_pixel computes, at each
+// level-(k-1) pixel, the sum of the same terms in the same order with the same operations, so E is bitwise the
+// same; but each term is computed once, by its own pixel, instead of once per neighbour, and a pass has work
+// only at the pixels of its level. T is stored in the extra-gradient buffer at q (a hole; the gather reads that
+// buffer only at landed pixels otherwise).
+template <typename scalar_t, typename acc_t>
+PS_HD void fill_backward_term(const scalar_t* grad, acc_t* term, int64_t C, int64_t HW, const uint8_t* level,
+                              int64_t H, int64_t W, int64_t y, int64_t x, int k, int F) {
+  const int64_t p = y * W + x;
+  const uint32_t below = neighbours_with_level(level, H, W, y, x, static_cast<uint8_t>(k - 1));
+  const uint32_t above = k < F ? neighbours_with_level(level, H, W, y, x, static_cast<uint8_t>(k + 1)) : 0u;
+  const acc_t w = acc_t(1) / static_cast<acc_t>(popcount8(below));
+  for (int64_t c = 0; c < C; ++c) {
+    const acc_t* t = term + c * HW;
+    acc_t g = static_cast<acc_t>(grad[c * HW + p]);
+    if (above != 0u) {
+      acc_t e = acc_t(0);
+      PS_UNROLL
+      for (int i = 0; i < 8; ++i)
+        if ((above >> i) & 1u) e += t[p + nb_dy(i) * W + nb_dx(i)];
+      g += e;
+    }
+    term[c * HW + p] = g * w;
+  }
+}
+
 // The final gather's sum at a source pixel, in this order (every backend): its target's gradient gq when it won,
 // plus the target's extra gradient eq when it has one, plus the gradient gp at its own position when that
 // position was left unfilled and took the source pixel.
@@ -244,6 +272,32 @@ PS_HD void gather_backward_pixel(const scalar_t* grad, const acc_t* extra, scala
   for (int64_t c = 0; c < C; ++c) {
     const acc_t gq = won ? static_cast<acc_t>(grad[c * HW + q]) : acc_t(0);
     const acc_t eq = ext ? extra[c * HW + q] : acc_t(0);
+    const acc_t gp = fallback ? static_cast<acc_t>(grad[c * HW + p]) : acc_t(0);
+    out[c * HW + p] = static_cast<scalar_t>(gather_sum(won, gq, ext, eq, fallback, gp));
+  }
+}
+
+// The final gather after fill_backward_term: as gather_backward_pixel, with the target's extra gradient summed
+// here from the terms of its level-1 neighbours (the sum fill_backward_pixel's pass 1 would have stored).
+template <typename scalar_t, typename acc_t>
+PS_HD void gather_backward_term_pixel(const scalar_t* grad, const acc_t* term, scalar_t* out, int64_t C, int64_t HW,
+                                      const uint8_t* level, int64_t H, int64_t W, int64_t y, int64_t x, int64_t t,
+                                      int F) {
+  const int64_t p = y * W + x;
+  const int64_t q = y * W + t;
+  const bool won = t >= 0;
+  const bool fallback = F > 0 && level[p] == kUnfilled;
+  const uint32_t m = won && F > 0 ? neighbours_with_level(level, H, W, y, t, 1) : 0u;
+  const bool ext = m != 0u;
+  for (int64_t c = 0; c < C; ++c) {
+    const acc_t gq = won ? static_cast<acc_t>(grad[c * HW + q]) : acc_t(0);
+    acc_t eq = acc_t(0);
+    if (ext) {
+      const acc_t* tm = term + c * HW;
+      PS_UNROLL
+      for (int i = 0; i < 8; ++i)
+        if ((m >> i) & 1u) eq += tm[q + nb_dy(i) * W + nb_dx(i)];
+    }
     const acc_t gp = fallback ? static_cast<acc_t>(grad[c * HW + p]) : acc_t(0);
     out[c * HW + p] = static_cast<scalar_t>(gather_sum(won, gq, ext, eq, fallback, gp));
   }

@@ -86,3 +86,19 @@ def test_emulated_kernels_match_cpu_kernel(harness, variant, case):
     gemu = harness.bwd(g, gd, disp, ref[2], ref[3], baseline, fill_iters, bits)
     assert_bitwise(gemu[0], gref[0], "grad_image")
     assert_bitwise(gemu[1], gref[1], "grad_disparity")
+
+
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_term_backward_matches_cpu_kernel(harness, case):
+    """The CUDA pixel backward's per-pixel steps (render_common.h's fill_backward_term, gather_backward_term_pixel),
+    run in its kernels' order on the host, bitwise against the CPU kernel's backward."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    gen = torch.Generator().manual_seed(case)
+    g = torch.rand(image.shape, generator=gen).to(dtype)
+    gd = torch.rand(disp.shape, generator=gen).to(dtype)
+    gref = torch.ops.pseudostereo.render_backward(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
+    gemu = harness.bwd_term(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
+    assert_bitwise(gemu[0], gref[0], "grad_image")
+    assert_bitwise(gemu[1], gref[1], "grad_disparity")

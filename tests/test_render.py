@@ -448,7 +448,7 @@ CUDA_FILL_CASES = [  # (shape, kind, baseline, fill_iters, dtype)
 
 
 @pytest.mark.cuda
-@pytest.mark.parametrize("mode", ["pixel", "bits", "tile"])
+@pytest.mark.parametrize("mode", ["pixel", "bits", "tile", "term"])
 @pytest.mark.parametrize("case", range(len(CUDA_FILL_CASES)))
 def test_cuda_fill_modes_are_bitwise_group(case, mode, monkeypatch):
     """Every PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) computes exactly what the first per-pass
@@ -478,5 +478,5 @@ def test_cuda_fill_mode_unknown_is_an_error(monkeypatch):
         pytest.skip("no CUDA device")
     image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "tiles")
-    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile or group"):
+    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile, group or term"):
         kernel(image, disp, 1.0, 4)

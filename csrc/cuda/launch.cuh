@@ -24,12 +24,15 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //          (fill_bits.cuh), for fill_iters <= 8 (larger fill_iters use the pixel kernels);
 //   tile:  all passes of a 32x32 tile in one block, in shared memory (fill_tiles.cuh), for fill_iters <= 8
 //          (larger fill_iters use the pixel kernels);
-//   group: one launch per pass, each thread scans 16 pixels (the first CUDA kernels).
+//   group: one launch per pass, each thread scans 16 pixels (the first CUDA kernels);
+//   term:  the pixel kernels, with the backward passes in term form (render_common.h's fill_backward_term):
+//          a pass works only at its own level's pixels and each term is computed once (2026-12-15; bitwise
+//          equal to the CPU kernel in the host emulation, not yet run on a GPU).
 // On one H100 the pixel kernels have the fastest forward at every benchmark shape, and the pixel, group and tile
 // backwards are within 3 % at the training size; both versions of the bits kernels (H100, H200) were slower
 // than pixel except for the backward at 16x3x1024x2048, bound by instructions and barriers, not memory
 // (docs/benchmarks.md). Read at every call, so tests can switch it.
-enum class FillMode { kGroup, kPixel, kTile, kBits };
+enum class FillMode { kGroup, kPixel, kTile, kBits, kTerm };
 
 inline FillMode cuda_fill_mode() {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
@@ -37,7 +40,8 @@ inline FillMode cuda_fill_mode() {
   if (std::strcmp(v, "tile") == 0) return FillMode::kTile;
   if (std::strcmp(v, "group") == 0) return FillMode::kGroup;
   if (std::strcmp(v, "bits") == 0) return FillMode::kBits;
-  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile or group, got '", v, "'");
+  if (std::strcmp(v, "term") == 0) return FillMode::kTerm;
+  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile, group or term, got '", v, "'");
 }
 
 }  // namespace pseudostereo

@@ -2,8 +2,12 @@
 // forward and render_common.h for the per-pixel code):
 //   1. level_kernel: levels from the hole mask (chessboard distance, capped), the forward's levels exactly;
 //      it also clears the flags of written extra-gradients.
-//   2. fill_backward_kernel (k = F..1): transposed hole filling into an fp32/fp64 scratch buffer.
+//   2. fill_backward_kernel (k = F..1): transposed hole filling into an fp32/fp64 scratch buffer, at each
+//      level-(k-1) pixel from its level-k neighbours (counting each neighbour's own neighbours again).
 //   3. gather_backward_kernel: each winning source pixel gathers the gradient of its target.
+// With PSEUDOSTEREO_CUDA_FILL=term (launch.cuh), 2 and 3 are in term form: fill_backward_term_kernel lets each
+// level-k pixel store its own term once (render_common.h's fill_backward_term), and
+// gather_backward_term_kernel sums a target's extra gradient from the terms of its level-1 neighbours; no flags.
 // With PSEUDOSTEREO_CUDA_FILL=tile (launch.cuh), fill_backward_tiles_kernel replaces 1-2 and gather_rows_kernel
 // replaces 3 (fill_tiles.cuh); with bits, fill_bits_backward_kernel replaces 1-2 and gather_rows_smem_kernel 3
 // (fill_bits.cuh; gather_rows_kernel where one plane of a row does not fit 48 KB). The results are bitwise the
@@ -27,20 +31,20 @@
 namespace pseudostereo {
 namespace {
 
-// Levels from the hole mask; also clears the flags of written extra-gradients (saves a memset launch).
+// Levels from the hole mask; also clears the flags of written extra-gradients (saves a memset launch), except in
+// term mode, which has none (eflag == nullptr).
 // early_exit (every mode but group, launch.cuh): a landed pixel is written without the index divisions.
 __global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ level, uint8_t* __restrict__ eflag,
                              int64_t N, int64_t H, int64_t W, int F, bool early_exit) {
   const int64_t HW = H * W;
   for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    if (eflag != nullptr) eflag[i] = 0;
     if (early_exit && !hole[i]) {  // fill_level's first test, on the same byte (hole + b * HW + p = hole + i)
       level[i] = 0;
-      eflag[i] = 0;
       continue;
     }
     const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
     level[i] = fill_level(hole + b * HW, H, W, y, x, F);
-    eflag[i] = 0;
   }
 }
 
@@ -60,6 +64,45 @@ __global__ void fill_backward_kernel(const img_t* __restrict__ grad, const disp_
                                                        eflag + b * HW, H, W, y, x, k);
     fill_backward_pixel<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, extra_d + b * HW, 1, HW, lev,
                                                          eflag + b * HW, H, W, y, x, k);
+  }
+}
+
+// Pass k of the transposed filling in term form (PSEUDOSTEREO_CUDA_FILL=term; render_common.h's fill_backward_term):
+// only the level-k pixels work, each storing its own term once.
+template <typename img_t, typename disp_t>
+__global__ void fill_backward_term_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                                          at::opmath_type<img_t>* term, at::opmath_type<disp_t>* term_d,
+                                          const uint8_t* __restrict__ level, int64_t N, int64_t C, int64_t H,
+                                          int64_t W, int k, int F) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    if (level[i] != k) continue;  // before the index divisions
+    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+    const uint8_t* lev = level + b * HW;
+    fill_backward_term<img_t, at::opmath_type<img_t>>(grad + b * C * HW, term + b * C * HW, C, HW, lev, H, W, y, x,
+                                                      k, F);
+    fill_backward_term<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, term_d + b * HW, 1, HW, lev, H, W, y, x,
+                                                        k, F);
+  }
+}
+
+// The gather after the term passes (render_common.h's gather_backward_term_pixel).
+template <typename img_t, typename disp_t>
+__global__ void gather_backward_term_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                                            const at::opmath_type<img_t>* term,
+                                            const at::opmath_type<disp_t>* term_d, const disp_t* __restrict__ disp,
+                                            const bool* __restrict__ valid, const uint8_t* __restrict__ level,
+                                            img_t* __restrict__ gimg, disp_t* __restrict__ gdisp, int64_t N, int64_t C,
+                                            int64_t H, int64_t W, float baseline, int F) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+    const int64_t t = valid[i] ? target_column(x, baseline, static_cast<float>(disp[i]), W) : -1;
+    const uint8_t* lev = level + b * HW;
+    gather_backward_term_pixel<img_t, at::opmath_type<img_t>>(grad + b * C * HW, term + b * C * HW,
+                                                              gimg + b * C * HW, C, HW, lev, H, W, y, x, t, F);
+    gather_backward_term_pixel<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, term_d + b * HW, gdisp + b * HW, 1,
+                                                                HW, lev, H, W, y, x, t, F);
   }
 }
 
@@ -109,14 +152,16 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const bool tiles = (mode == FillMode::kTile && F <= kTileMaxFill) || (mode == FillMode::kBits && F <= kBitsMaxFill);
   const bool bits = mode == FillMode::kBits;  // with tiles: the bits kernel, not the tile kernel, before the gather
   const bool early_exit = mode != FillMode::kGroup;  // tile mode beyond kTileMaxFill passes: per pixel
+  const bool term = mode == FillMode::kTerm;           // the per-pixel passes in term form
   at::Tensor level, eflag, flags;
   if (tiles) {
     if (F > 0) flags = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
   } else {
     level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
-    eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+    if (!term) eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));  // the term form has no flags
     level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(),
-                                                          eflag.data_ptr<uint8_t>(), N, H, W, F, early_exit);
+                                                          term ? nullptr : eflag.data_ptr<uint8_t>(), N, H, W, F,
+                                                          early_exit);
     C10_CUDA_KERNEL_LAUNCH_CHECK();
   }
 
@@ -175,6 +220,20 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
                 grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, disparity.data_ptr<disp_t>(),
                 valid.data_ptr<bool>(), F > 0 ? flags.data_ptr<uint8_t>() : nullptr, gimg.data_ptr<img_t>(),
                 gdisp.data_ptr<disp_t>(), rows, C, H, W, static_cast<float>(baseline));
+            C10_CUDA_KERNEL_LAUNCH_CHECK();
+            return;
+          }
+          if (term) {  // the term form: F passes over their own level's pixels, then the gather
+            for (int k = F; k >= 1; --k) {
+              fill_backward_term_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
+                  grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(), N, C, H,
+                  W, k, F);
+              C10_CUDA_KERNEL_LAUNCH_CHECK();
+            }
+            gather_backward_term_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
+                grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, disparity.data_ptr<disp_t>(),
+                valid.data_ptr<bool>(), level.data_ptr<uint8_t>(), gimg.data_ptr<img_t>(), gdisp.data_ptr<disp_t>(), N,
+                C, H, W, static_cast<float>(baseline), F);
             C10_CUDA_KERNEL_LAUNCH_CHECK();
             return;
           }

@@ -6,6 +6,7 @@
 #include <vector>
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "render_checks.h"
 namespace pseudostereo {
 // the block's dynamic shared memory (the kernels declare it extern)
 alignas(16) unsigned char tile_smem[64 * 1024];    // fill_tiles.cuh
@@ -110,7 +111,60 @@ std::vector<at::Tensor> bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor disp,
   return {gimg, gdisp};
 }
 
+// The CUDA pixel backward's per-pixel steps (render_common.h's fill_backward_term and gather_backward_term_pixel),
+// in the order its kernels run them: levels, passes k = F .. 1 over the level-k pixels, the gather. The terms
+// start as NaN, so a read of one that no pass wrote shows in the result.
+std::vector<at::Tensor> bwd_term(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole,
+                                 at::Tensor valid, double baseline, int64_t fill_iters) {
+  const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3), HW = H * W;
+  const int F = effective_fill_iters(fill_iters, H, W);
+  at::Tensor gimg = at::empty_like(grad), gdisp = at::empty_like(grad_d);
+  at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  uint8_t* lev = level.data_ptr<uint8_t>();
+  const bool* hl = hole.data_ptr<bool>();
+  for (int64_t b = 0; b < B; ++b)
+    for (int64_t y = 0; y < H; ++y)
+      for (int64_t x = 0; x < W; ++x) lev[b * HW + y * W + x] = fill_level(hl + b * HW, H, W, y, x, F);
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    using ia = at::opmath_type<img_t>;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      using da = at::opmath_type<disp_t>;
+      at::Tensor e = at::full({B, C, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
+      at::Tensor ed = at::full({B, 1, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<da>::value));
+      const img_t* g = grad.data_ptr<img_t>();
+      const disp_t* gd = grad_d.data_ptr<disp_t>();
+      ia* ep = e.data_ptr<ia>();
+      da* edp = ed.data_ptr<da>();
+      for (int k = F; k >= 1; --k)
+        for (int64_t b = 0; b < B; ++b)
+          for (int64_t y = 0; y < H; ++y)
+            for (int64_t x = 0; x < W; ++x) {
+              if (lev[b * HW + y * W + x] != k) continue;
+              fill_backward_term<img_t, ia>(g + b * C * HW, ep + b * C * HW, C, HW, lev + b * HW, H, W, y, x, k, F);
+              fill_backward_term<disp_t, da>(gd + b * HW, edp + b * HW, 1, HW, lev + b * HW, H, W, y, x, k, F);
+            }
+      const disp_t* dp = disp.data_ptr<disp_t>();
+      const bool* vp = valid.data_ptr<bool>();
+      const float bl = static_cast<float>(baseline);
+      for (int64_t b = 0; b < B; ++b)
+        for (int64_t y = 0; y < H; ++y)
+          for (int64_t x = 0; x < W; ++x) {
+            const int64_t i = b * HW + y * W + x;
+            const int64_t t = vp[i] ? target_column(x, bl, static_cast<float>(dp[i]), W) : -1;
+            gather_backward_term_pixel<img_t, ia>(g + b * C * HW, ep + b * C * HW, gimg.data_ptr<img_t>() + b * C * HW,
+                                                  C, HW, lev + b * HW, H, W, y, x, t, F);
+            gather_backward_term_pixel<disp_t, da>(gd + b * HW, edp + b * HW, gdisp.data_ptr<disp_t>() + b * HW, 1,
+                                                   HW, lev + b * HW, H, W, y, x, t, F);
+          }
+    });
+  });
+  return {gimg, gdisp};
+}
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fwd", &fwd);
   m.def("bwd", &bwd);
+  m.def("bwd_term", &bwd_term);
 }
