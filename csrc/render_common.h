@@ -216,13 +216,13 @@ PS_HD void fill_backward_pixel(const scalar_t* grad, acc_t* extra, int64_t C, in
   eflag[p] = 1;
 }
 
-// The transposed filling in "term" form (the CUDA pixel kernels): pass k (k = F .. 1) visits the level-k pixels q
-// only and stores T[q] = (grad[q] + E[q]) / n_q, where E[q] = the sum of T over q's level-(k+1) neighbours (in
-// neighbour order) and n_q = q's number of level-(k-1) neighbours. fill_backward_pixel computes, at each
-// level-(k-1) pixel, the sum of the same terms in the same order with the same operations, so E is bitwise the
-// same; but each term is computed once, by its own pixel, instead of once per neighbour, and a pass has work
-// only at the pixels of its level. T is stored in the extra-gradient buffer at q (a hole; the gather reads that
-// buffer only at landed pixels otherwise).
+// The transposed filling in "term" form (the CUDA kernels of PSEUDOSTEREO_CUDA_FILL=term): pass k (k = F .. 1)
+// visits the level-k pixels q only and stores T[q] = (grad[q] + E[q]) / n_q, where E[q] = the sum of T over q's
+// level-(k+1) neighbours (in neighbour order) and n_q = q's number of level-(k-1) neighbours.
+// fill_backward_pixel computes, at each level-(k-1) pixel, the sum of the same terms in the same order with the
+// same operations, so E is bitwise the same; but each term is computed once, by its own pixel, instead of once
+// per neighbour, and a pass has work only at the pixels of its level. T is stored in the extra-gradient buffer
+// at q (a hole; the gather reads that buffer only at landed pixels otherwise).
 template <typename scalar_t, typename acc_t>
 PS_HD void fill_backward_term(const scalar_t* grad, acc_t* term, int64_t C, int64_t HW, const uint8_t* level,
                               int64_t H, int64_t W, int64_t y, int64_t x, int k, int F) {

@@ -3,7 +3,8 @@ on the CPU.
 
 tests/emulated_cuda/shim.h stands in for the few CUDA features they use (one block of real threads, a barrier for
 __syncthreads), so their halo and index logic and their per-pixel arithmetic are checked on every machine, against
-the CPU kernel, bitwise. The device itself (races between blocks, timing) is tested by the CUDA cases of
+the CPU kernel, bitwise. So are the per-pixel steps of the term backward (PSEUDOSTEREO_CUDA_FILL=term), run in its
+kernels' order. The device itself (races between blocks, timing) is tested by the CUDA cases of
 test_render.py on a GPU.
 """
 from __future__ import annotations
@@ -90,7 +91,7 @@ def test_emulated_kernels_match_cpu_kernel(harness, variant, case):
 
 @pytest.mark.parametrize("case", range(len(CASES)))
 def test_emulated_term_backward_matches_cpu_kernel(harness, case):
-    """The CUDA pixel backward's per-pixel steps (render_common.h's fill_backward_term, gather_backward_term_pixel),
+    """The CUDA term backward's per-pixel steps (render_common.h's fill_backward_term, gather_backward_term_pixel),
     run in its kernels' order on the host, bitwise against the CPU kernel's backward."""
     shape, kind, baseline, fill_iters, dtype = CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)

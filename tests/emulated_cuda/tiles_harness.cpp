@@ -1,5 +1,6 @@
 // The tile kernels of csrc/cuda/fill_tiles.cuh and fill_bits.cuh, compiled for the host with shim.h and run as one
-// block of kTileThreads (kBitsThreads) threads (tests/test_cuda_tiles_emulated.py).
+// block of kTileThreads (kBitsThreads) threads, and the term backward's per-pixel steps in its kernels' order
+// (tests/test_cuda_tiles_emulated.py).
 #include "shim.h"
 #include <torch/extension.h>
 #include <thread>
@@ -111,7 +112,7 @@ std::vector<at::Tensor> bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor disp,
   return {gimg, gdisp};
 }
 
-// The CUDA pixel backward's per-pixel steps (render_common.h's fill_backward_term and gather_backward_term_pixel),
+// The CUDA term backward's per-pixel steps (render_common.h's fill_backward_term and gather_backward_term_pixel),
 // in the order its kernels run them: levels, passes k = F .. 1 over the level-k pixels, the gather. The terms
 // start as NaN, so a read of one that no pass wrote shows in the result.
 std::vector<at::Tensor> bwd_term(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole,
