@@ -26,6 +26,13 @@ void run_block(int threads, F f) {
   for (auto& t : ts) t.join();
 }
 
+// Extra-gradient scratch shaped like `like`, in acc_t, NaN where not written: a read of an unwritten entry shows
+// in the result.
+template <typename acc_t>
+at::Tensor nan_scratch(const at::Tensor& like) {
+  return at::full(like.sizes(), NAN, like.options().dtype(c10::CppTypeToScalarType<acc_t>::value));
+}
+
 // Forward fill: out and rdisp hold the splat (render with fill_iters=0) and are filled in place, by the tile
 // kernel or (bits) the bits kernel.
 void fwd(at::Tensor image, at::Tensor disp, at::Tensor out, at::Tensor rdisp, at::Tensor hole, int64_t F, bool bits) {
@@ -68,9 +75,7 @@ std::vector<at::Tensor> bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor disp,
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
       using disp_t = scalar_t;
       using da = at::opmath_type<disp_t>;
-      // NaN where not written: a read of an unwritten extra gradient shows in the result
-      at::Tensor e = at::full({B, C, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
-      at::Tensor ed = at::full({B, 1, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<da>::value));
+      at::Tensor e = nan_scratch<ia>(grad), ed = nan_scratch<da>(grad_d);
       uint8_t* fl = F > 0 ? flags.data_ptr<uint8_t>() : nullptr;
       if (F > 0 && bits) {
         const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, 2 * F + 1);
@@ -132,8 +137,7 @@ std::vector<at::Tensor> bwd_term(at::Tensor grad, at::Tensor grad_d, at::Tensor 
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
       using disp_t = scalar_t;
       using da = at::opmath_type<disp_t>;
-      at::Tensor e = at::full({B, C, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
-      at::Tensor ed = at::full({B, 1, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<da>::value));
+      at::Tensor e = nan_scratch<ia>(grad), ed = nan_scratch<da>(grad_d);
       const img_t* g = grad.data_ptr<img_t>();
       const disp_t* gd = grad_d.data_ptr<disp_t>();
       ia* ep = e.data_ptr<ia>();
