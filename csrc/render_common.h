@@ -98,6 +98,34 @@ PS_HD uint8_t fill_level(const bool* hole, int64_t H, int64_t W, int64_t y, int6
   return kUnfilled;
 }
 
+// The same levels in two separable steps (the CUDA term kernels), with independent loads and no early exit:
+// row_distance gives each pixel the distance to the nearest landed pixel of its own row, capped at F + 1 (0 when
+// landed); level_from_rows takes the minimum over the rows y - F .. y + F of max(|dy|, that distance), which is
+// the chessboard distance, and kUnfilled beyond F (the CPU kernel's levels are computed the same way, from its
+// row lists).
+PS_HD uint8_t row_distance(const bool* hole, int64_t W, int64_t y, int64_t x, int F) {
+  const bool* row = hole + y * W;
+  if (!row[x]) return 0;
+  int d = F + 1;
+  for (int r = F; r >= 1; --r)
+    if ((x - r >= 0 && !row[x - r]) || (x + r < W && !row[x + r])) d = r;
+  return static_cast<uint8_t>(d);
+}
+
+PS_HD uint8_t level_from_rows(const uint8_t* hd, int64_t H, int64_t W, int64_t y, int64_t x, int F) {
+  if (hd[y * W + x] == 0) return 0;
+  int best = F + 1;
+  for (int dy = -F; dy <= F; ++dy) {
+    const int64_t yy = y + dy;
+    if (yy < 0 || yy >= H) continue;
+    const int ady = dy < 0 ? -dy : dy;
+    const int h = hd[yy * W + x];
+    const int v = h > ady ? h : ady;
+    if (v < best) best = v;
+  }
+  return best > F ? kUnfilled : static_cast<uint8_t>(best);
+}
+
 // Bit i set when neighbour i of (y, x) is inside the plane and has the given level.
 PS_HD uint32_t neighbours_with_level(const uint8_t* level, int64_t H, int64_t W, int64_t y, int64_t x,
                                      uint8_t want) {

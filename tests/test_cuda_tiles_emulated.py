@@ -103,3 +103,16 @@ def test_emulated_term_backward_matches_cpu_kernel(harness, case):
     gemu = harness.bwd_term(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
     assert_bitwise(gemu[0], gref[0], "grad_image")
     assert_bitwise(gemu[1], gref[1], "grad_disparity")
+
+
+@pytest.mark.parametrize("fill_iters", [0, 1, 2, 4, 8, 16, 254])
+@pytest.mark.parametrize("kind", ["planar", "uniform", "nasty"])
+def test_emulated_separable_levels_match_ring_scan(harness, kind, fill_iters):
+    """The term kernels' levels (row_distance, then level_from_rows) equal fill_level's, including the cap."""
+    image, disp = random_render_inputs(2, 1, 61, 90, seed=fill_iters, kind=kind)
+    hole = torch.ops.pseudostereo.render(image, disp, 1.0, 0)[2]
+    hole[0, 0, 20:50, 10:70] = True  # a large hole: levels up to 15 and beyond
+    want = harness.levels(hole, fill_iters, False)
+    got = harness.levels(hole, fill_iters, True)
+    assert torch.equal(got, want), f"{(got != want).sum().item()} levels differ"
+    assert (want == 255).any() == (fill_iters < 15), "the case must reach the cap exactly when fill_iters < 15"

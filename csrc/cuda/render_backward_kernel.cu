@@ -5,9 +5,10 @@
 //   2. fill_backward_kernel (k = F..1): transposed hole filling into an fp32/fp64 scratch buffer, at each
 //      level-(k-1) pixel from its level-k neighbours (counting each neighbour's own neighbours again).
 //   3. gather_backward_kernel: each winning source pixel gathers the gradient of its target.
-// With PSEUDOSTEREO_CUDA_FILL=term (launch.cuh), 2 and 3 are in term form: fill_backward_term_kernel lets each
-// level-k pixel store its own term once (render_common.h's fill_backward_term), and
-// gather_backward_term_kernel sums a target's extra gradient from the terms of its level-1 neighbours; no flags.
+// With PSEUDOSTEREO_CUDA_FILL=term (launch.cuh), row_distance_kernel and level_from_rows_kernel compute the
+// levels in two separable steps, and 2 and 3 are in term form: fill_backward_term_kernel lets each level-k pixel
+// store its own term once (render_common.h's fill_backward_term), and gather_backward_term_kernel sums a
+// target's extra gradient from the terms of its level-1 neighbours; no flags.
 // With PSEUDOSTEREO_CUDA_FILL=tile (launch.cuh), fill_backward_tiles_kernel replaces 1-2 and gather_rows_kernel
 // replaces 3 (fill_tiles.cuh); with bits, fill_bits_backward_kernel replaces 1-2 and gather_rows_smem_kernel 3
 // (fill_bits.cuh; gather_rows_kernel where one plane of a row does not fit 48 KB). The results are bitwise the
@@ -31,20 +32,47 @@
 namespace pseudostereo {
 namespace {
 
-// Levels from the hole mask; also clears the flags of written extra-gradients (saves a memset launch), except in
-// term mode, which has none (eflag == nullptr).
+// Levels from the hole mask; also clears the flags of written extra-gradients (saves a memset launch).
 // early_exit (every mode but group, launch.cuh): a landed pixel is written without the index divisions.
 __global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ level, uint8_t* __restrict__ eflag,
                              int64_t N, int64_t H, int64_t W, int F, bool early_exit) {
   const int64_t HW = H * W;
   for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
-    if (eflag != nullptr) eflag[i] = 0;
     if (early_exit && !hole[i]) {  // fill_level's first test, on the same byte (hole + b * HW + p = hole + i)
       level[i] = 0;
+      eflag[i] = 0;
       continue;
     }
     const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
     level[i] = fill_level(hole + b * HW, H, W, y, x, F);
+    eflag[i] = 0;
+  }
+}
+
+// The levels of term mode, in two separable steps (render_common.h's row_distance and level_from_rows): every
+// load independent, where level_kernel's ring scan waits on each of up to (2F + 1)^2 - 1 bytes in turn.
+__global__ void row_distance_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ hd, int64_t N, int64_t W,
+                                    int F) {
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    if (!hole[i]) {
+      hd[i] = 0;
+      continue;
+    }
+    const int64_t r = i / W, x = i - r * W;  // rows are contiguous over B * H
+    hd[i] = row_distance(hole + r * W, W, 0, x, F);
+  }
+}
+
+__global__ void level_from_rows_kernel(const uint8_t* __restrict__ hd, uint8_t* __restrict__ level, int64_t N,
+                                       int64_t H, int64_t W, int F) {
+  const int64_t HW = H * W;
+  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
+    if (hd[i] == 0) {
+      level[i] = 0;
+      continue;
+    }
+    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+    level[i] = level_from_rows(hd + b * HW, H, W, y, x, F);
   }
 }
 
@@ -158,11 +186,20 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
     if (F > 0) flags = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
   } else {
     level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
-    if (!term) eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));  // the term form has no flags
-    level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(),
-                                                          term ? nullptr : eflag.data_ptr<uint8_t>(), N, H, W, F,
-                                                          early_exit);
-    C10_CUDA_KERNEL_LAUNCH_CHECK();
+    if (term) {  // separable levels; the term form has no flags
+      const at::Tensor hd = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+      row_distance_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), N,
+                                                                   W, F);
+      C10_CUDA_KERNEL_LAUNCH_CHECK();
+      level_from_rows_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hd.data_ptr<uint8_t>(),
+                                                                      level.data_ptr<uint8_t>(), N, H, W, F);
+      C10_CUDA_KERNEL_LAUNCH_CHECK();
+    } else {
+      eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+      level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(),
+                                                            eflag.data_ptr<uint8_t>(), N, H, W, F, early_exit);
+      C10_CUDA_KERNEL_LAUNCH_CHECK();
+    }
   }
 
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "render_backward_cuda_image", [&] {

@@ -117,6 +117,25 @@ std::vector<at::Tensor> bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor disp,
   return {gimg, gdisp};
 }
 
+// The fill levels of a hole mask: by fill_level's ring scan, or (separable) by the term kernels' two steps,
+// row_distance over all pixels, then level_from_rows.
+at::Tensor levels(at::Tensor hole, int64_t F, bool separable) {
+  const int64_t B = hole.size(0), H = hole.size(2), W = hole.size(3), HW = H * W;
+  at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  at::Tensor hd = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  uint8_t* lev = level.data_ptr<uint8_t>();
+  uint8_t* hdp = hd.data_ptr<uint8_t>();
+  const bool* hl = hole.data_ptr<bool>();
+  for (int64_t r = 0; r < B * H; ++r)
+    for (int64_t x = 0; x < W; ++x) hdp[r * W + x] = row_distance(hl + r * W, W, 0, x, static_cast<int>(F));
+  for (int64_t b = 0; b < B; ++b)
+    for (int64_t y = 0; y < H; ++y)
+      for (int64_t x = 0; x < W; ++x)
+        lev[b * HW + y * W + x] = separable ? level_from_rows(hdp + b * HW, H, W, y, x, static_cast<int>(F))
+                                            : fill_level(hl + b * HW, H, W, y, x, static_cast<int>(F));
+  return level;
+}
+
 // The CUDA term backward's per-pixel steps (render_common.h's fill_backward_term and gather_backward_term_pixel),
 // in the order its kernels run them: levels, passes k = F .. 1 over the level-k pixels, the gather. The terms
 // start as NaN, so a read of one that no pass wrote shows in the result.
@@ -125,12 +144,8 @@ std::vector<at::Tensor> bwd_term(at::Tensor grad, at::Tensor grad_d, at::Tensor 
   const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3), HW = H * W;
   const int F = effective_fill_iters(fill_iters, H, W);
   at::Tensor gimg = at::empty_like(grad), gdisp = at::empty_like(grad_d);
-  at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+  at::Tensor level = levels(hole, F, true);
   uint8_t* lev = level.data_ptr<uint8_t>();
-  const bool* hl = hole.data_ptr<bool>();
-  for (int64_t b = 0; b < B; ++b)
-    for (int64_t y = 0; y < H; ++y)
-      for (int64_t x = 0; x < W; ++x) lev[b * HW + y * W + x] = fill_level(hl + b * HW, H, W, y, x, F);
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "i", [&] {
     using img_t = scalar_t;
     using ia = at::opmath_type<img_t>;
@@ -172,4 +187,5 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fwd", &fwd);
   m.def("bwd", &bwd);
   m.def("bwd_term", &bwd_term);
+  m.def("levels", &levels);
 }
