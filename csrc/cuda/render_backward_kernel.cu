@@ -50,7 +50,7 @@ __global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict_
 }
 
 // The levels of term mode, in two separable steps (render_common.h's row_distance and level_from_rows): every
-// load independent, where level_kernel's ring scan waits on each of up to (2F + 1)^2 - 1 bytes in turn.
+// load independent, where level_kernel's ring scan tests each of up to (2F + 1)^2 - 1 bytes before the next.
 __global__ void row_distance_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ hd, int64_t N, int64_t W,
                                     int F) {
   for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
