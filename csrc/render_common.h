@@ -183,19 +183,24 @@ PS_HD uint32_t neighbours_below(const uint8_t* level, int64_t H, int64_t W, int6
   return mask;
 }
 
+// Sum in acc_t of v at the neighbours of p selected by `mask`, in neighbour order from 0 (every backend's
+// order; the fill passes, forward and transposed, and the gather all add this way).
+template <typename acc_t, typename T>
+PS_HD acc_t neighbour_sum(const T* v, int64_t W, int64_t p, uint32_t mask) {
+  acc_t s = acc_t(0);
+  PS_UNROLL
+  for (int i = 0; i < 8; ++i)
+    if ((mask >> i) & 1u) s += static_cast<acc_t>(v[p + nb_dy(i) * W + nb_dx(i)]);
+  return s;
+}
+
 // Forward hole filling at pixel p of one plane of `values` (C channels, plane stride HW): the mean of the
 // neighbours selected by `mask` (non-empty), accumulated in acc_t and stored in scalar_t.
 template <typename scalar_t, typename acc_t>
 PS_HD void fill_mean(scalar_t* values, int64_t C, int64_t HW, int64_t W, int64_t p, uint32_t mask) {
   const acc_t n = static_cast<acc_t>(popcount8(mask));
-  for (int64_t c = 0; c < C; ++c) {
-    const scalar_t* v = values + c * HW;
-    acc_t s = acc_t(0);
-    PS_UNROLL
-    for (int i = 0; i < 8; ++i)
-      if ((mask >> i) & 1u) s += static_cast<acc_t>(v[p + nb_dy(i) * W + nb_dx(i)]);
-    values[c * HW + p] = static_cast<scalar_t>(s / n);
-  }
+  for (int64_t c = 0; c < C; ++c)
+    values[c * HW + p] = static_cast<scalar_t>(neighbour_sum<acc_t>(values + c * HW, W, p, mask) / n);
 }
 
 template <typename scalar_t>
@@ -259,15 +264,8 @@ PS_HD void fill_backward_term(const scalar_t* grad, acc_t* term, int64_t C, int6
   const uint32_t above = k < F ? neighbours_with_level(level, H, W, y, x, static_cast<uint8_t>(k + 1)) : 0u;
   const acc_t w = acc_t(1) / static_cast<acc_t>(popcount8(below));
   for (int64_t c = 0; c < C; ++c) {
-    const acc_t* t = term + c * HW;
     acc_t g = static_cast<acc_t>(grad[c * HW + p]);
-    if (above != 0u) {
-      acc_t e = acc_t(0);
-      PS_UNROLL
-      for (int i = 0; i < 8; ++i)
-        if ((above >> i) & 1u) e += t[p + nb_dy(i) * W + nb_dx(i)];
-      g += e;
-    }
+    if (above != 0u) g += neighbour_sum<acc_t>(term + c * HW, W, p, above);
     term[c * HW + p] = g * w;
   }
 }
@@ -319,13 +317,7 @@ PS_HD void gather_backward_term_pixel(const scalar_t* grad, const acc_t* term, s
   const bool ext = m != 0u;
   for (int64_t c = 0; c < C; ++c) {
     const acc_t gq = won ? static_cast<acc_t>(grad[c * HW + q]) : acc_t(0);
-    acc_t eq = acc_t(0);
-    if (ext) {
-      const acc_t* tm = term + c * HW;
-      PS_UNROLL
-      for (int i = 0; i < 8; ++i)
-        if ((m >> i) & 1u) eq += tm[q + nb_dy(i) * W + nb_dx(i)];
-    }
+    const acc_t eq = ext ? neighbour_sum<acc_t>(term + c * HW, W, q, m) : acc_t(0);
     const acc_t gp = fallback ? static_cast<acc_t>(grad[c * HW + p]) : acc_t(0);
     out[c * HW + p] = static_cast<scalar_t>(gather_sum(won, gq, ext, eq, fallback, gp));
   }

@@ -218,6 +218,9 @@ __device__ __forceinline__ at::opmath_type<T>* bits_values(unsigned char* vals, 
 // loads used one by one) to 184 us (H200); load waits were not what set the time (docs/benchmarks.md).
 constexpr int kBitsGroup = 4;
 
+// Planes in the group of kBitsGroup that starts at plane j of the chunk's n_img image planes.
+PS_HD int bits_group(int n_img, int j) { return n_img - j < kBitsGroup ? n_img - j : kBitsGroup; }
+
 // ---- forward ----
 
 // Pass k >= 2 at region pixel (r, c): the mean of its neighbours in m (level k - 1, so all filled: a pixel with a
@@ -263,8 +266,7 @@ __device__ __forceinline__ void bits_mean_landed(const T* plane0, int64_t HW, in
 }
 
 // Write-back of up to kBitsGroup planes (plane u at dst0 / src0 + u * HW, slots + u * stride) at the thread's
-// tile pixels: kind 1
-// takes the slot value, kind 2 (unfilled) the source pixel; loads first, then the stores.
+// tile pixels: kind 1 takes the slot value, kind 2 (unfilled) the source pixel; loads first, then the stores.
 constexpr int kBitsOwn = kBitsTH * kBitsTW / kBitsThreads;  // tile pixels per thread
 static_assert(kBitsTH * kBitsTW % kBitsThreads == 0, "tile pixels split evenly over the threads");
 
@@ -330,7 +332,7 @@ __global__ void __launch_bounds__(kBitsThreads)
           const int s = bits_slot(DF, D0, P, r, c);
           if (k == 1) {  // every neighbour is landed (a pixel next to a landed one has level 1)
             for (int j = 0; j < K.n_img; j += kBitsGroup) {
-              const int n = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
+              const int n = bits_group(K.n_img, j);
               ia* sp = bits_values<img_t>(vals, j, count, slot);
               bits_mean_landed<img_t>(out + (R.b * C + j0 + j) * HW, HW, n, sp, istride, R, W, r, c, m, s);
             }
@@ -374,7 +376,7 @@ __global__ void __launch_bounds__(kBitsThreads)
         }
       }
       for (int j = 0; j < K.n_img; j += kBitsGroup) {
-        const int n = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
+        const int n = bits_group(K.n_img, j);
         ia* sp = bits_values<img_t>(vals, j, count, slot);
         const int64_t off = (R.b * C + j0 + j) * HW;
         bits_write_back<img_t>(out + off, image + off, HW, n, sp, istride, kind, g, sl);
@@ -503,7 +505,7 @@ __global__ void __launch_bounds__(kBitsThreads)
           sl[o] = on[o] ? bits_slot(DF, D0, P, r, c) : 0;
         }
         for (int j = 0; j < K.n_img; j += kBitsGroup) {
-          const int ng = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
+          const int ng = bits_group(K.n_img, j);
           bits_preload<img_t>(grad + (R.b * C + j0 + j) * HW, HW, ng, bits_values<img_t>(vals, j, count, slot),
                               istride, on, g, sl);
         }
@@ -521,7 +523,7 @@ __global__ void __launch_bounds__(kBitsThreads)
           const uint32_t m_above = k < F ? bits_neighbours(D + (k + 1) * R.NW, Dk, R.RH, r, c) : 0u;
           const int s = bits_slot(DF, D0, P, r, c);
           for (int j = 0; j < K.n_img; j += kBitsGroup) {
-            const int ng = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
+            const int ng = bits_group(K.n_img, j);
             ia* sp = bits_values<img_t>(vals, j, count, slot);
             bits_transposed_group<img_t>(ng, sp, istride, D0, DF, P, r, c, m_above, n, s);
           }
@@ -598,7 +600,7 @@ __global__ void gather_rows_smem_kernel(const img_t* __restrict__ grad, const di
       for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {  // the planes' loads at x issued together
         const disp_t dv = K.n_img < np ? grad_d[b * HW + y * W + x] : disp_t(0);
         for (int j = 0; j < K.n_img; j += kBitsGroup) {
-          const int n = K.n_img - j < kBitsGroup ? K.n_img - j : kBitsGroup;
+          const int n = bits_group(K.n_img, j);
           const img_t* src = grad + (b * C + j0 + j) * HW + y * W + x;
           img_t v[kBitsGroup];
           PS_UNROLL

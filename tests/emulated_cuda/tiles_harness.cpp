@@ -126,8 +126,9 @@ at::Tensor levels(at::Tensor hole, int64_t F, bool separable) {
   uint8_t* lev = level.data_ptr<uint8_t>();
   uint8_t* hdp = hd.data_ptr<uint8_t>();
   const bool* hl = hole.data_ptr<bool>();
-  for (int64_t r = 0; r < B * H; ++r)
-    for (int64_t x = 0; x < W; ++x) hdp[r * W + x] = row_distance(hl + r * W, W, 0, x, static_cast<int>(F));
+  if (separable)
+    for (int64_t r = 0; r < B * H; ++r)
+      for (int64_t x = 0; x < W; ++x) hdp[r * W + x] = row_distance(hl + r * W, W, 0, x, static_cast<int>(F));
   for (int64_t b = 0; b < B; ++b)
     for (int64_t y = 0; y < H; ++y)
       for (int64_t x = 0; x < W; ++x)
