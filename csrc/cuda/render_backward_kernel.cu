@@ -5,10 +5,10 @@
 //   2. fill_backward_kernel (k = F..1): transposed hole filling into an fp32/fp64 scratch buffer, at each
 //      level-(k-1) pixel from its level-k neighbours (counting each neighbour's own neighbours again).
 //   3. gather_backward_kernel: each winning source pixel gathers the gradient of its target.
-// With PSEUDOSTEREO_CUDA_FILL=term (launch.cuh), row_distance_kernel and level_from_rows_kernel compute the
-// levels in two separable steps, and 2 and 3 are in term form: fill_backward_term_kernel lets each level-k pixel
-// store its own term once (render_common.h's fill_backward_term), and gather_backward_term_kernel sums a
-// target's extra gradient from the terms of its level-1 neighbours; no flags.
+// With PSEUDOSTEREO_CUDA_FILL=term (launch.cuh), row_list_kernel lists each row's holes and level_list_kernel
+// computes their levels in two separable steps, and 2 and 3 are in term form: fill_backward_term_list_kernel lets
+// each level-k pixel store its own term once (render_common.h's fill_backward_term), walking the hole lists, and
+// gather_backward_term_kernel sums a target's extra gradient from the terms of its level-1 neighbours; no flags.
 // With PSEUDOSTEREO_CUDA_FILL=tile (launch.cuh), fill_backward_tiles_kernel replaces 1-2 and gather_rows_kernel
 // replaces 3 (fill_tiles.cuh); with bits, fill_bits_backward_kernel replaces 1-2 and gather_rows_smem_kernel 3
 // (fill_bits.cuh; gather_rows_kernel where one plane of a row does not fit 48 KB). The results are bitwise the
@@ -21,6 +21,7 @@
 #include <c10/cuda/CUDAStream.h>
 #include <torch/library.h>
 
+#include <limits>
 #include <tuple>
 
 #include "cuda/fill_bits.cuh"
@@ -49,30 +50,47 @@ __global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict_
   }
 }
 
-// The levels of term mode, in two separable steps (render_common.h's row_distance and level_from_rows): every
-// load independent, where level_kernel's ring scan tests each of up to (2F + 1)^2 - 1 bytes before the next.
-__global__ void row_distance_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ hd, int64_t N, int64_t W,
-                                    int F) {
-  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
-    if (!hole[i]) {
-      hd[i] = 0;
-      continue;
+// The levels of term mode, in two separable steps (render_common.h's row_distance and level_from_rows) with
+// independent loads, where level_kernel's ring scan tests each of up to (2F + 1)^2 - 1 bytes before the next; and
+// only at holes, from per-row hole lists. One warp per row: row_list_kernel lists the row's holes (column indices,
+// in increasing order), writes their row distances (0 at landed pixels) and level 0 at landed pixels;
+// level_list_kernel then gives each listed hole its level.
+__global__ void row_list_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ hd, uint8_t* __restrict__ level,
+                                int* __restrict__ hole_list, int* __restrict__ hole_count, int64_t rows, int64_t W,
+                                int F) {
+  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
+  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
+       r += int64_t(gridDim.x) * warps_per_block) {
+    const bool* hrow = hole + r * W;
+    int n = 0;
+    for (int64_t x0 = 0; x0 < W; x0 += 32) {
+      const int64_t x = x0 + lane;
+      const bool h = x < W && hrow[x];
+      const unsigned ballot = __ballot_sync(0xffffffffu, h);
+      if (h) hole_list[r * W + n + __popc(ballot & ((1u << lane) - 1u))] = static_cast<int>(x);
+      n += __popc(ballot);
+      if (x < W) {
+        hd[r * W + x] = h ? row_distance(hrow, W, 0, x, F) : uint8_t(0);
+        if (!h) level[r * W + x] = 0;
+      }
     }
-    const int64_t r = i / W, x = i - r * W;  // rows are contiguous over B * H
-    hd[i] = row_distance(hole + r * W, W, 0, x, F);
+    if (lane == 0) hole_count[r] = n;
   }
 }
 
-__global__ void level_from_rows_kernel(const uint8_t* __restrict__ hd, uint8_t* __restrict__ level, int64_t N,
-                                       int64_t H, int64_t W, int F) {
-  const int64_t HW = H * W;
-  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
-    if (hd[i] == 0) {
-      level[i] = 0;
-      continue;
+__global__ void level_list_kernel(const uint8_t* __restrict__ hd, uint8_t* __restrict__ level,
+                                  const int* __restrict__ hole_list, const int* __restrict__ hole_count, int64_t rows,
+                                  int64_t H, int64_t W, int F) {
+  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
+  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
+       r += int64_t(gridDim.x) * warps_per_block) {
+    const int n = hole_count[r];
+    if (n == 0) continue;
+    const int64_t b = r / H, y = r - b * H;
+    for (int j = lane; j < n; j += 32) {
+      const int64_t x = hole_list[r * W + j];
+      level[r * W + x] = level_from_rows(hd + b * H * W, H, W, y, x, F);
     }
-    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
-    level[i] = level_from_rows(hd + b * HW, H, W, y, x, F);
   }
 }
 
@@ -96,21 +114,30 @@ __global__ void fill_backward_kernel(const img_t* __restrict__ grad, const disp_
 }
 
 // Pass k of the transposed filling in term form (PSEUDOSTEREO_CUDA_FILL=term; render_common.h's fill_backward_term):
-// only the level-k pixels work, each storing its own term once.
+// only the level-k pixels work, each storing its own term once; they are holes, so a warp per row walks the row's
+// hole list.
 template <typename img_t, typename disp_t>
-__global__ void fill_backward_term_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
-                                          at::opmath_type<img_t>* term, at::opmath_type<disp_t>* term_d,
-                                          const uint8_t* __restrict__ level, int64_t N, int64_t C, int64_t H,
-                                          int64_t W, int k, int F) {
+__global__ void fill_backward_term_list_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                                               at::opmath_type<img_t>* term, at::opmath_type<disp_t>* term_d,
+                                               const uint8_t* __restrict__ level, const int* __restrict__ hole_list,
+                                               const int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H,
+                                               int64_t W, int k, int F) {
   const int64_t HW = H * W;
-  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
-    if (level[i] != k) continue;  // before the index divisions
-    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
+  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
+       r += int64_t(gridDim.x) * warps_per_block) {
+    const int n = hole_count[r];
+    if (n == 0) continue;
+    const int64_t b = r / H, y = r - b * H;
     const uint8_t* lev = level + b * HW;
-    fill_backward_term<img_t, at::opmath_type<img_t>>(grad + b * C * HW, term + b * C * HW, C, HW, lev, H, W, y, x,
-                                                      k, F);
-    fill_backward_term<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, term_d + b * HW, 1, HW, lev, H, W, y, x,
-                                                        k, F);
+    for (int j = lane; j < n; j += 32) {
+      const int64_t x = hole_list[r * W + j];
+      if (lev[y * W + x] != k) continue;
+      fill_backward_term<img_t, at::opmath_type<img_t>>(grad + b * C * HW, term + b * C * HW, C, HW, lev, H, W, y,
+                                                        x, k, F);
+      fill_backward_term<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, term_d + b * HW, 1, HW, lev, H, W, y, x,
+                                                          k, F);
+    }
   }
 }
 
@@ -181,18 +208,23 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const bool bits = mode == FillMode::kBits;  // with tiles: the bits kernel, not the tile kernel, before the gather
   const bool early_exit = mode != FillMode::kGroup;  // tile mode beyond kTileMaxFill passes: per pixel
   const bool term = mode == FillMode::kTerm;           // the per-pixel passes in term form
-  at::Tensor level, eflag, flags;
+  at::Tensor level, eflag, flags, hole_list, hole_count;
   if (tiles) {
     if (F > 0) flags = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
   } else {
     level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
-    if (term) {  // separable levels; the term form has no flags
+    if (term) {  // separable levels over per-row hole lists; the term form has no flags
+      TORCH_CHECK(W <= std::numeric_limits<int>::max(), "render_backward: W = ", W, " is too large for the hole lists");
       const at::Tensor hd = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
-      row_distance_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), N,
-                                                                   W, F);
+      hole_list = at::empty({B * H * W}, hole.options().dtype(at::kInt));
+      hole_count = at::empty({B * H}, hole.options().dtype(at::kInt));
+      row_list_kernel<<<blocks_for(B * H * 32), kThreads, 0, stream>>>(
+          hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hole_list.data_ptr<int>(),
+          hole_count.data_ptr<int>(), B * H, W, F);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
-      level_from_rows_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hd.data_ptr<uint8_t>(),
-                                                                      level.data_ptr<uint8_t>(), N, H, W, F);
+      level_list_kernel<<<blocks_for(B * H * 32), kThreads, 0, stream>>>(
+          hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hole_list.data_ptr<int>(), hole_count.data_ptr<int>(),
+          B * H, H, W, F);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
     } else {
       eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
@@ -262,9 +294,9 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
           }
           if (term) {  // the term form: F passes over their own level's pixels, then the gather
             for (int k = F; k >= 1; --k) {
-              fill_backward_term_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
-                  grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(), N, C, H,
-                  W, k, F);
+              fill_backward_term_list_kernel<img_t, disp_t><<<blocks_for(B * H * 32), kThreads, 0, stream>>>(
+                  grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(),
+                  hole_list.data_ptr<int>(), hole_count.data_ptr<int>(), B * H, C, H, W, k, F);
               C10_CUDA_KERNEL_LAUNCH_CHECK();
             }
             gather_backward_term_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(

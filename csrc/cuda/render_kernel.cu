@@ -11,6 +11,8 @@
 //      with a neighbour of level < k takes their mean and becomes level k. The level map is updated in place:
 //      a neighbour written in the same pass reads as kUnfilled or k, never < k, so the result does not depend
 //      on timing. The last pass copies the source into pixels that are still unfilled.
+//      With PSEUDOSTEREO_CUDA_FILL=term, the splat also lists each row's holes and fill_list_pass_kernel runs
+//      the same passes with one warp per row on those lists only.
 //      fill_bits_kernel (fill_bits.cuh): all passes of a tile on bit masks, only at fillable holes; the splat
 //      then leaves the holes unwritten, as this kernel writes each of them.
 //      fill_tiles_kernel (fill_tiles.cuh): all passes of a tile in shared memory, from the hole mask.
@@ -23,6 +25,7 @@
 #include <c10/cuda/CUDAStream.h>
 #include <torch/library.h>
 
+#include <limits>
 #include <tuple>
 
 #include "cuda/fill_bits.cuh"
@@ -38,15 +41,19 @@ template <typename img_t, typename disp_t>
 __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
                                   img_t* __restrict__ out, disp_t* __restrict__ rdisp, bool* __restrict__ hole,
                                   bool* __restrict__ valid, uint8_t* __restrict__ level,
-                                  unsigned long long* __restrict__ gkeys, int64_t rows, int64_t C, int64_t H,
-                                  int64_t W, float baseline, bool write_holes) {
+                                  unsigned long long* __restrict__ gkeys, int* __restrict__ hole_list,
+                                  int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H, int64_t W,
+                                  float baseline, bool write_holes) {
   extern __shared__ unsigned long long smem_keys[];
+  __shared__ int row_holes;  // hole_list: the entries of this row so far
   const int64_t HW = H * W;
+  const int lane = threadIdx.x & 31;
   for (int64_t r = blockIdx.x; r < rows; r += gridDim.x) {
     unsigned long long* keys = gkeys ? gkeys + r * W : smem_keys;
     const int64_t b = r / H, y = r - b * H;
     const disp_t* drow = disp + r * W;
     for (int64_t t = threadIdx.x; t < W; t += blockDim.x) keys[t] = 0ull;
+    if (threadIdx.x == 0) row_holes = 0;
     __syncthreads();
     for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
       const float d = static_cast<float>(drow[x]);
@@ -56,8 +63,18 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
     __syncthreads();
     const img_t* irow = image + b * C * HW + y * W;
     img_t* orow = out + b * C * HW + y * W;
-    for (int64_t t = threadIdx.x; t < W; t += blockDim.x) {
-      const unsigned long long key = keys[t];
+    // blockDim.x is a multiple of 32, so every lane of a warp runs the same iterations (the ballot's full mask)
+    for (int64_t t0 = 0; t0 < W; t0 += blockDim.x) {
+      const int64_t t = t0 + threadIdx.x;
+      const unsigned long long key = t < W ? keys[t] : 1ull;
+      if (hole_list) {  // append the row's holes, in any order (the passes' results do not depend on it)
+        const unsigned ballot = __ballot_sync(0xffffffffu, key == 0ull);
+        int base = 0;
+        if (lane == 0 && ballot != 0u) base = atomicAdd(&row_holes, __popc(ballot));
+        base = __shfl_sync(0xffffffffu, base, 0);
+        if (key == 0ull) hole_list[r * W + base + __popc(ballot & ((1u << lane) - 1u))] = static_cast<int>(t);
+      }
+      if (t >= W) continue;
       if (key == 0ull) {
         hole[r * W + t] = true;
         if (level) level[r * W + t] = kUnfilled;
@@ -77,18 +94,19 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
       const int64_t t = target_column(x, baseline, d, W);
       valid[r * W + x] = t >= 0 && keys[t] == static_cast<unsigned long long>(zkey(d, x));
     }
-    __syncthreads();  // the next row reuses the shared keys
+    __syncthreads();  // the next row reuses the shared keys (and row_holes, reset by thread 0 after this)
+    if (hole_list && threadIdx.x == 0) hole_count[r] = row_holes;
   }
 }
 
 // Pass k at the unfilled pixel i (flat index over B*H*W): the mean of its neighbours filled before pass k, or,
 // in the last pass, the source pixel when none is.
 template <typename img_t, typename disp_t>
-__device__ __forceinline__ void fill_unfilled_pixel(const img_t* image, const disp_t* disp, img_t* out,
-                                                    disp_t* rdisp, uint8_t* level, int64_t i, int64_t C, int64_t H,
-                                                    int64_t W, int k, bool last) {
+__device__ __forceinline__ void fill_unfilled_at(const img_t* image, const disp_t* disp, img_t* out, disp_t* rdisp,
+                                                 uint8_t* level, int64_t b, int64_t y, int64_t x, int64_t C,
+                                                 int64_t H, int64_t W, int k, bool last) {
   const int64_t HW = H * W;
-  const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+  const int64_t p = y * W + x;
   uint8_t* lev = level + b * HW;
   const uint32_t m = neighbours_below(lev, H, W, y, x, k);
   if (m != 0) {
@@ -99,6 +117,15 @@ __device__ __forceinline__ void fill_unfilled_pixel(const img_t* image, const di
     copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
     copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
   }
+}
+
+template <typename img_t, typename disp_t>
+__device__ __forceinline__ void fill_unfilled_pixel(const img_t* image, const disp_t* disp, img_t* out,
+                                                    disp_t* rdisp, uint8_t* level, int64_t i, int64_t C, int64_t H,
+                                                    int64_t W, int k, bool last) {
+  const int64_t HW = H * W;
+  const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+  fill_unfilled_at(image, disp, out, rdisp, level, b, y, x, C, H, W, k, last);
 }
 
 // One fill pass. Each thread scans 16 consecutive level bytes with one 16-byte load (the level map is
@@ -144,6 +171,30 @@ __global__ void fill_pixel_pass_kernel(const img_t* __restrict__ image, const di
   }
 }
 
+// One fill pass over the splat's per-row hole lists (PSEUDOSTEREO_CUDA_FILL=term): one warp per image row, its
+// lanes on the row's holes, so a pass reads neither the level map of landed pixels nor divides flat indices.
+// A hole filled in an earlier pass stays in the list and is skipped by its level.
+template <typename img_t, typename disp_t>
+__global__ void fill_list_pass_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
+                                      img_t* out, disp_t* rdisp, uint8_t* level, const int* __restrict__ hole_list,
+                                      const int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H,
+                                      int64_t W, int k, bool last) {
+  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
+  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
+       r += int64_t(gridDim.x) * warps_per_block) {
+    const int n = hole_count[r];
+    if (n == 0) continue;
+    const int64_t b = r / H, y = r - b * H;
+    const int* list = hole_list + r * W;
+    uint8_t* lrow = level + r * W;
+    for (int j = lane; j < n; j += 32) {
+      const int64_t x = list[j];
+      if (LevelLoad()(lrow + x) != kUnfilled) continue;
+      fill_unfilled_at(image, disp, out, rdisp, level, b, y, x, C, H, W, k, last);
+    }
+  }
+}
+
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at::Tensor& image_in,
                                                                        const at::Tensor& disparity_in,
                                                                        double baseline, int64_t fill_iters) {
@@ -169,12 +220,21 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   int smem_optin = 0;
   C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, image.get_device()));
   const size_t row_bytes = static_cast<size_t>(W) * sizeof(unsigned long long);
-  const bool use_smem = row_bytes <= static_cast<size_t>(smem_optin);
+  // the kernel's static shared memory (row_holes) comes out of the same limit
+  const bool use_smem = row_bytes + 16 <= static_cast<size_t>(smem_optin);
   at::Tensor scratch;
   if (!use_smem) scratch = at::empty({B * H * W}, image.options().dtype(at::kLong));
   const int64_t rows = B * H;
   const int threads = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
   const int64_t grid_rows = std::min<int64_t>(rows, int64_t(1) << 20);
+  // term mode: the splat lists each row's holes (column indices, at most W per row) for the passes
+  const bool lists = mode == FillMode::kTerm && F > 0;
+  at::Tensor hole_list, hole_count;
+  if (lists) {
+    TORCH_CHECK(W <= std::numeric_limits<int>::max(), "render: W = ", W, " is too large for the hole lists");
+    hole_list = at::empty({rows * W}, image.options().dtype(at::kInt));
+    hole_count = at::empty({rows}, image.options().dtype(at::kInt));
+  }
 
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "render_cuda_image", [&] {
     using img_t = scalar_t;
@@ -188,7 +248,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
       kernel<<<grid_rows, threads, smem, stream>>>(
           image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
           hole.data_ptr<bool>(), valid.data_ptr<bool>(), (tiles || bits) ? nullptr : level.data_ptr<uint8_t>(),
-          use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), rows, C, H, W,
+          use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()),
+          lists ? hole_list.data_ptr<int>() : nullptr, lists ? hole_count.data_ptr<int>() : nullptr, rows, C, H, W,
           static_cast<float>(baseline), !bits);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
       if (bits) {
@@ -215,7 +276,12 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
       }
       const bool per_pixel = mode != FillMode::kGroup;  // tile and bits beyond their passes: per pixel
       for (int k = 1; k <= F; ++k) {
-        if (per_pixel) {
+        if (lists) {
+          fill_list_pass_kernel<img_t, disp_t><<<blocks_for(rows * 32), kThreads, 0, stream>>>(
+              image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
+              rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), hole_list.data_ptr<int>(),
+              hole_count.data_ptr<int>(), rows, C, H, W, k, k == F);
+        } else if (per_pixel) {
           fill_pixel_pass_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
               image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
               rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), N, C, H, W, k, k == F);
