@@ -147,11 +147,14 @@ __global__ void gather_backward_term_kernel(const img_t* __restrict__ grad, cons
                                             const at::opmath_type<img_t>* term,
                                             const at::opmath_type<disp_t>* term_d, const disp_t* __restrict__ disp,
                                             const bool* __restrict__ valid, const uint8_t* __restrict__ level,
-                                            img_t* __restrict__ gimg, disp_t* __restrict__ gdisp, int64_t N, int64_t C,
+                                            img_t* __restrict__ gimg, disp_t* __restrict__ gdisp, int64_t B, int64_t C,
                                             int64_t H, int64_t W, float baseline, int F) {
   const int64_t HW = H * W;
-  for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < N; i += int64_t(gridDim.x) * blockDim.x) {
-    const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
+  // a 3D grid (columns, rows, images) with stride loops: no index divisions
+  for (int64_t b = blockIdx.z; b < B; b += gridDim.z)
+  for (int64_t y = blockIdx.y; y < H; y += gridDim.y)
+  for (int64_t x = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; x < W; x += int64_t(gridDim.x) * blockDim.x) {
+    const int64_t i = b * HW + y * W + x;
     const int64_t t = valid[i] ? target_column(x, baseline, static_cast<float>(disp[i]), W) : -1;
     const uint8_t* lev = level + b * HW;
     gather_backward_term_pixel<img_t, at::opmath_type<img_t>>(grad + b * C * HW, term + b * C * HW,
@@ -299,9 +302,11 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
                   hole_list.data_ptr<int>(), hole_count.data_ptr<int>(), B * H, C, H, W, k, F);
               C10_CUDA_KERNEL_LAUNCH_CHECK();
             }
-            gather_backward_term_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
+            const dim3 grid(static_cast<unsigned>(blocks_for(W)), static_cast<unsigned>(std::min<int64_t>(H, 65535)),
+                            static_cast<unsigned>(std::min<int64_t>(B, 65535)));
+            gather_backward_term_kernel<img_t, disp_t><<<grid, kThreads, 0, stream>>>(
                 grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, disparity.data_ptr<disp_t>(),
-                valid.data_ptr<bool>(), level.data_ptr<uint8_t>(), gimg.data_ptr<img_t>(), gdisp.data_ptr<disp_t>(), N,
+                valid.data_ptr<bool>(), level.data_ptr<uint8_t>(), gimg.data_ptr<img_t>(), gdisp.data_ptr<disp_t>(), B,
                 C, H, W, static_cast<float>(baseline), F);
             C10_CUDA_KERNEL_LAUNCH_CHECK();
             return;
