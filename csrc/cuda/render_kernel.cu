@@ -99,8 +99,8 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
   }
 }
 
-// Pass k at the unfilled pixel i (flat index over B*H*W): the mean of its neighbours filled before pass k, or,
-// in the last pass, the source pixel when none is.
+// Pass k at the unfilled pixel (x, y) of image b: the mean of its neighbours filled before pass k, or, in the
+// last pass, the source pixel when none is.
 template <typename img_t, typename disp_t>
 __device__ __forceinline__ void fill_unfilled_at(const img_t* image, const disp_t* disp, img_t* out, disp_t* rdisp,
                                                  uint8_t* level, int64_t b, int64_t y, int64_t x, int64_t C,
@@ -119,6 +119,7 @@ __device__ __forceinline__ void fill_unfilled_at(const img_t* image, const disp_
   }
 }
 
+// The same at the flat index i over B*H*W.
 template <typename img_t, typename disp_t>
 __device__ __forceinline__ void fill_unfilled_pixel(const img_t* image, const disp_t* disp, img_t* out,
                                                     disp_t* rdisp, uint8_t* level, int64_t i, int64_t C, int64_t H,
