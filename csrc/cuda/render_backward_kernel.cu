@@ -26,6 +26,7 @@
 
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "cuda/hole_lists.cuh"
 #include "cuda/launch.cuh"
 #include "render_checks.h"
 #include "render_common.h"
@@ -81,17 +82,9 @@ __global__ void row_list_kernel(const bool* __restrict__ hole, uint8_t* __restri
 __global__ void level_list_kernel(const uint8_t* __restrict__ hd, uint8_t* __restrict__ level,
                                   const int* __restrict__ hole_list, const int* __restrict__ hole_count, int64_t rows,
                                   int64_t H, int64_t W, int F) {
-  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
-  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
-       r += int64_t(gridDim.x) * warps_per_block) {
-    const int n = hole_count[r];
-    if (n == 0) continue;
-    const int64_t b = r / H, y = r - b * H;
-    for (int j = lane; j < n; j += 32) {
-      const int64_t x = hole_list[r * W + j];
-      level[r * W + x] = level_from_rows(hd + b * H * W, H, W, y, x, F);
-    }
-  }
+  for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
+    level[(b * H + y) * W + x] = level_from_rows(hd + b * H * W, H, W, y, x, F);
+  });
 }
 
 template <typename img_t, typename disp_t>
@@ -123,22 +116,14 @@ __global__ void fill_backward_term_list_kernel(const img_t* __restrict__ grad, c
                                                const int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H,
                                                int64_t W, int k, int F) {
   const int64_t HW = H * W;
-  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
-  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
-       r += int64_t(gridDim.x) * warps_per_block) {
-    const int n = hole_count[r];
-    if (n == 0) continue;
-    const int64_t b = r / H, y = r - b * H;
+  for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
     const uint8_t* lev = level + b * HW;
-    for (int j = lane; j < n; j += 32) {
-      const int64_t x = hole_list[r * W + j];
-      if (lev[y * W + x] != k) continue;
-      fill_backward_term<img_t, at::opmath_type<img_t>>(grad + b * C * HW, term + b * C * HW, C, HW, lev, H, W, y,
-                                                        x, k, F);
-      fill_backward_term<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, term_d + b * HW, 1, HW, lev, H, W, y, x,
-                                                          k, F);
-    }
-  }
+    if (lev[y * W + x] != k) return;
+    fill_backward_term<img_t, at::opmath_type<img_t>>(grad + b * C * HW, term + b * C * HW, C, HW, lev, H, W, y, x,
+                                                      k, F);
+    fill_backward_term<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, term_d + b * HW, 1, HW, lev, H, W, y, x, k,
+                                                        F);
+  });
 }
 
 // The gather after the term passes (render_common.h's gather_backward_term_pixel).
@@ -221,11 +206,11 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
       const at::Tensor hd = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
       hole_list = at::empty({B * H * W}, hole.options().dtype(at::kInt));
       hole_count = at::empty({B * H}, hole.options().dtype(at::kInt));
-      row_list_kernel<<<blocks_for(B * H * 32), kThreads, 0, stream>>>(
+      row_list_kernel<<<blocks_for_rows(B * H), kThreads, 0, stream>>>(
           hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hole_list.data_ptr<int>(),
           hole_count.data_ptr<int>(), B * H, W, F);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
-      level_list_kernel<<<blocks_for(B * H * 32), kThreads, 0, stream>>>(
+      level_list_kernel<<<blocks_for_rows(B * H), kThreads, 0, stream>>>(
           hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hole_list.data_ptr<int>(), hole_count.data_ptr<int>(),
           B * H, H, W, F);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
@@ -297,7 +282,7 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
           }
           if (term) {  // the term form: F passes over their own level's pixels, then the gather
             for (int k = F; k >= 1; --k) {
-              fill_backward_term_list_kernel<img_t, disp_t><<<blocks_for(B * H * 32), kThreads, 0, stream>>>(
+              fill_backward_term_list_kernel<img_t, disp_t><<<blocks_for_rows(B * H), kThreads, 0, stream>>>(
                   grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(),
                   hole_list.data_ptr<int>(), hole_count.data_ptr<int>(), B * H, C, H, W, k, F);
               C10_CUDA_KERNEL_LAUNCH_CHECK();

@@ -30,6 +30,7 @@
 
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "cuda/hole_lists.cuh"
 #include "cuda/launch.cuh"
 #include "render_checks.h"
 #include "render_common.h"
@@ -180,20 +181,10 @@ __global__ void fill_list_pass_kernel(const img_t* __restrict__ image, const dis
                                       img_t* out, disp_t* rdisp, uint8_t* level, const int* __restrict__ hole_list,
                                       const int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H,
                                       int64_t W, int k, bool last) {
-  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
-  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
-       r += int64_t(gridDim.x) * warps_per_block) {
-    const int n = hole_count[r];
-    if (n == 0) continue;
-    const int64_t b = r / H, y = r - b * H;
-    const int* list = hole_list + r * W;
-    uint8_t* lrow = level + r * W;
-    for (int j = lane; j < n; j += 32) {
-      const int64_t x = list[j];
-      if (LevelLoad()(lrow + x) != kUnfilled) continue;
-      fill_unfilled_at(image, disp, out, rdisp, level, b, y, x, C, H, W, k, last);
-    }
-  }
+  for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
+    if (LevelLoad()(level + (b * H + y) * W + x) != kUnfilled) return;
+    fill_unfilled_at(image, disp, out, rdisp, level, b, y, x, C, H, W, k, last);
+  });
 }
 
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at::Tensor& image_in,
@@ -278,7 +269,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
       const bool per_pixel = mode != FillMode::kGroup;  // tile and bits beyond their passes: per pixel
       for (int k = 1; k <= F; ++k) {
         if (lists) {
-          fill_list_pass_kernel<img_t, disp_t><<<blocks_for(rows * 32), kThreads, 0, stream>>>(
+          fill_list_pass_kernel<img_t, disp_t><<<blocks_for_rows(rows), kThreads, 0, stream>>>(
               image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
               rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), hole_list.data_ptr<int>(),
               hole_count.data_ptr<int>(), rows, C, H, W, k, k == F);
