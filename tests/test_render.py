@@ -444,6 +444,8 @@ CUDA_FILL_CASES = [  # (shape, kind, baseline, fill_iters, dtype)
     ((1, 20, 50, 70), "planar", 1.0, 4, torch.float64),  # more planes than one tile's shared memory holds
     ((3, 5, 1, 300), "uniform", -1.0, 2, torch.float16),
     ((2, 2, 300, 1), "uniform", 1.0, 3, torch.float32),
+    ((2, 3, 40, 700), "uniform", 1000.0, 4, torch.float32),  # every target out of bounds: rows of holes only
+    ((2, 3, 37, 301), "nasty", 1.0, 4, torch.float32),  # NaN and inf disparities; W past one block of threads
 ]
 
 
