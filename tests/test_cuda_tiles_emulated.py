@@ -3,8 +3,8 @@ on the CPU.
 
 tests/emulated_cuda/shim.h stands in for the few CUDA features they use (one block of real threads, a barrier for
 __syncthreads), so their halo and index logic and their per-pixel arithmetic are checked on every machine, against
-the CPU kernel, bitwise. So are the per-pixel steps of the term backward (PSEUDOSTEREO_CUDA_FILL=term), run in its
-kernels' order. The device itself (races between blocks, timing) is tested by the CUDA cases of
+the CPU kernel, bitwise. So are the hole-list kernels of the term mode (PSEUDOSTEREO_CUDA_FILL=term,
+hole_lists.cuh; a warp ballot is a barrier of 32 threads there), with the term gather's per-pixel steps. The device itself (races between blocks, timing) is tested by the CUDA cases of
 test_render.py on a GPU.
 """
 from __future__ import annotations
@@ -90,9 +90,38 @@ def test_emulated_kernels_match_cpu_kernel(harness, variant, case):
 
 
 @pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_term_forward_matches_cpu_kernel(harness, case):
+    """The term mode's forward passes (hole_lists.cuh's fill_list_pass_kernel over the rows' hole lists), one
+    emulated launch per pass, bitwise against the CPU kernel."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    out, rdisp, hole, _ = [t.clone() for t in torch.ops.pseudostereo.render(image, disp, baseline, 0)]
+    harness.fwd_lists(image, disp, out, rdisp, hole, fill_iters)
+    assert_bitwise(out, ref[0], "rendered")
+    assert_bitwise(rdisp, ref[1], "rendered_disparity")
+
+
+@pytest.mark.parametrize("kind", ["planar", "nasty"])
+def test_emulated_hole_lists_are_each_rows_holes(harness, kind):
+    """list_row_holes (hole_lists.cuh, with its warp ballots) lists exactly each row's hole columns, in order;
+    rows of W = 70 span three ballots, the last one partial."""
+    image, disp = random_render_inputs(2, 1, 23, 70, seed=3, kind=kind)
+    hole = torch.ops.pseudostereo.render(image, disp, 1.0, 0)[2]
+    hole[1, 0, 5] = True  # a row of holes only
+    hole[1, 0, 6] = False  # and one without any
+    lists, counts = harness.hole_lists(hole, 4)
+    rows = hole.reshape(-1, 70)
+    assert counts.tolist() == rows.sum(1).tolist()
+    for r in range(rows.shape[0]):
+        want = rows[r].nonzero().flatten().int()
+        assert torch.equal(lists[r * 70:r * 70 + int(counts[r])], want), f"row {r}"
+
+
+@pytest.mark.parametrize("case", range(len(CASES)))
 def test_emulated_term_backward_matches_cpu_kernel(harness, case):
-    """The CUDA term backward's per-pixel steps (render_common.h's fill_backward_term, gather_backward_term_pixel),
-    run in its kernels' order on the host, bitwise against the CPU kernel's backward."""
+    """The CUDA term backward (hole_lists.cuh's list and pass kernels, then the gather's per-pixel steps, in its
+    kernels' order) on the host, bitwise against the CPU kernel's backward."""
     shape, kind, baseline, fill_iters, dtype = CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
@@ -108,7 +137,8 @@ def test_emulated_term_backward_matches_cpu_kernel(harness, case):
 @pytest.mark.parametrize("fill_iters", [0, 1, 2, 4, 8, 16, 254])
 @pytest.mark.parametrize("kind", ["planar", "uniform", "nasty"])
 def test_emulated_separable_levels_match_ring_scan(harness, kind, fill_iters):
-    """The term kernels' levels (row_distance, then level_from_rows) equal fill_level's, including the cap."""
+    """The term kernels' levels (hole_lists.cuh: row distances, then the minimum over rows, at the listed holes)
+    equal fill_level's, including the cap."""
     image, disp = random_render_inputs(2, 1, 61, 90, seed=fill_iters, kind=kind)
     hole = torch.ops.pseudostereo.render(image, disp, 1.0, 0)[2]
     hole[0, 0, 20:50, 10:70] = True  # a large hole: levels up to 15 and beyond

@@ -1,11 +1,15 @@
 // Per-row hole lists of the term mode (launch.cuh): row r of the B*H image rows has hole_count[r] hole columns
 // in hole_list[r * W ...]. The splat (render_kernel.cu) and row_list_kernel (render_backward_kernel.cu) write
 // them; the passes walk them with one warp per row, so they touch no landed pixel and divide one index per row.
+// Everything here but the splat also compiles for the host (tests/emulated_cuda), where it runs as one block.
 #pragma once
+
+#include <ATen/OpMathType.h>
 
 #include <cstdint>
 
 #include "cuda/launch.cuh"
+#include "render_common.h"
 
 namespace pseudostereo {
 
@@ -26,6 +30,97 @@ __device__ __forceinline__ void for_each_listed_hole(const int* __restrict__ hol
     const int64_t b = r / H, y = r - b * H;
     for (int j = lane; j < n; j += 32) body(b, y, static_cast<int64_t>(hole_list[r * W + j]));
   }
+}
+
+// The levels of term mode, in two separable steps (render_common.h's row_distance and level_from_rows) with
+// independent loads, where level_kernel's ring scan tests each of up to (2F + 1)^2 - 1 bytes before the next; and
+// only at holes, from per-row hole lists. One warp per row: list_row_holes lists the row's holes (column indices,
+// in increasing order), writes their row distances (0 at landed pixels) and level 0 at landed pixels;
+// list_hole_levels then gives each listed hole its level.
+__device__ __forceinline__ void list_row_holes(const bool* __restrict__ hole, uint8_t* __restrict__ hd,
+                                               uint8_t* __restrict__ level, int* __restrict__ hole_list,
+                                               int* __restrict__ hole_count, int64_t rows, int64_t W, int F) {
+  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
+  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
+       r += int64_t(gridDim.x) * warps_per_block) {
+    const bool* hrow = hole + r * W;
+    int n = 0;
+    for (int64_t x0 = 0; x0 < W; x0 += 32) {
+      const int64_t x = x0 + lane;
+      const bool h = x < W && hrow[x];
+      const unsigned ballot = __ballot_sync(0xffffffffu, h);
+      if (h) hole_list[r * W + n + __popc(ballot & ((1u << lane) - 1u))] = static_cast<int>(x);
+      n += __popc(ballot);
+      if (x < W) {
+        hd[r * W + x] = h ? row_distance(hrow, W, 0, x, F) : uint8_t(0);
+        if (!h) level[r * W + x] = 0;
+      }
+    }
+    if (lane == 0) hole_count[r] = n;
+  }
+}
+
+__device__ __forceinline__ void list_hole_levels(const uint8_t* __restrict__ hd, uint8_t* __restrict__ level,
+                                                 const int* __restrict__ hole_list,
+                                                 const int* __restrict__ hole_count, int64_t rows, int64_t H,
+                                                 int64_t W, int F) {
+  for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
+    level[(b * H + y) * W + x] = level_from_rows(hd + b * H * W, H, W, y, x, F);
+  });
+}
+
+// Pass k at the unfilled pixel (x, y) of image b: the mean of its neighbours filled before pass k, or, in the
+// last pass, the source pixel when none is.
+template <typename img_t, typename disp_t>
+__device__ __forceinline__ void fill_unfilled_at(const img_t* image, const disp_t* disp, img_t* out, disp_t* rdisp,
+                                                 uint8_t* level, int64_t b, int64_t y, int64_t x, int64_t C,
+                                                 int64_t H, int64_t W, int k, bool last) {
+  const int64_t HW = H * W;
+  const int64_t p = y * W + x;
+  uint8_t* lev = level + b * HW;
+  const uint32_t m = neighbours_below(lev, H, W, y, x, k);
+  if (m != 0) {
+    fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
+    fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
+    level_store(lev + p, static_cast<uint8_t>(k));
+  } else if (last) {
+    copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
+    copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
+  }
+}
+
+// One fill pass over the splat's per-row hole lists (PSEUDOSTEREO_CUDA_FILL=term): one warp per image row, its
+// lanes on the row's holes, so a pass reads neither the level map of landed pixels nor divides flat indices.
+// A hole filled in an earlier pass stays in the list and is skipped by its level.
+template <typename img_t, typename disp_t>
+__global__ void fill_list_pass_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
+                                      img_t* out, disp_t* rdisp, uint8_t* level, const int* __restrict__ hole_list,
+                                      const int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H,
+                                      int64_t W, int k, bool last) {
+  for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
+    if (LevelLoad()(level + (b * H + y) * W + x) != kUnfilled) return;
+    fill_unfilled_at(image, disp, out, rdisp, level, b, y, x, C, H, W, k, last);
+  });
+}
+
+// Pass k of the transposed filling in term form (PSEUDOSTEREO_CUDA_FILL=term; render_common.h's fill_backward_term):
+// only the level-k pixels work, each storing its own term once; they are holes, so a warp per row walks the row's
+// hole list.
+template <typename img_t, typename disp_t>
+__global__ void fill_backward_term_list_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                                               at::opmath_type<img_t>* term, at::opmath_type<disp_t>* term_d,
+                                               const uint8_t* __restrict__ level, const int* __restrict__ hole_list,
+                                               const int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H,
+                                               int64_t W, int k, int F) {
+  const int64_t HW = H * W;
+  for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
+    const uint8_t* lev = level + b * HW;
+    if (lev[y * W + x] != k) return;
+    fill_backward_term<img_t, at::opmath_type<img_t>>(grad + b * C * HW, term + b * C * HW, C, HW, lev, H, W, y, x,
+                                                      k, F);
+    fill_backward_term<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, term_d + b * HW, 1, HW, lev, H, W, y, x, k,
+                                                        F);
+  });
 }
 
 }  // namespace pseudostereo

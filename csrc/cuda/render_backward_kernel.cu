@@ -51,40 +51,18 @@ __global__ void level_kernel(const bool* __restrict__ hole, uint8_t* __restrict_
   }
 }
 
-// The levels of term mode, in two separable steps (render_common.h's row_distance and level_from_rows) with
-// independent loads, where level_kernel's ring scan tests each of up to (2F + 1)^2 - 1 bytes before the next; and
-// only at holes, from per-row hole lists. One warp per row: row_list_kernel lists the row's holes (column indices,
-// in increasing order), writes their row distances (0 at landed pixels) and level 0 at landed pixels;
-// level_list_kernel then gives each listed hole its level.
+// The levels of term mode (hole_lists.cuh): the row's hole list, row distances and landed levels, then the
+// listed holes' levels.
 __global__ void row_list_kernel(const bool* __restrict__ hole, uint8_t* __restrict__ hd, uint8_t* __restrict__ level,
                                 int* __restrict__ hole_list, int* __restrict__ hole_count, int64_t rows, int64_t W,
                                 int F) {
-  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
-  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
-       r += int64_t(gridDim.x) * warps_per_block) {
-    const bool* hrow = hole + r * W;
-    int n = 0;
-    for (int64_t x0 = 0; x0 < W; x0 += 32) {
-      const int64_t x = x0 + lane;
-      const bool h = x < W && hrow[x];
-      const unsigned ballot = __ballot_sync(0xffffffffu, h);
-      if (h) hole_list[r * W + n + __popc(ballot & ((1u << lane) - 1u))] = static_cast<int>(x);
-      n += __popc(ballot);
-      if (x < W) {
-        hd[r * W + x] = h ? row_distance(hrow, W, 0, x, F) : uint8_t(0);
-        if (!h) level[r * W + x] = 0;
-      }
-    }
-    if (lane == 0) hole_count[r] = n;
-  }
+  list_row_holes(hole, hd, level, hole_list, hole_count, rows, W, F);
 }
 
 __global__ void level_list_kernel(const uint8_t* __restrict__ hd, uint8_t* __restrict__ level,
                                   const int* __restrict__ hole_list, const int* __restrict__ hole_count, int64_t rows,
                                   int64_t H, int64_t W, int F) {
-  for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
-    level[(b * H + y) * W + x] = level_from_rows(hd + b * H * W, H, W, y, x, F);
-  });
+  list_hole_levels(hd, level, hole_list, hole_count, rows, H, W, F);
 }
 
 template <typename img_t, typename disp_t>
@@ -104,26 +82,6 @@ __global__ void fill_backward_kernel(const img_t* __restrict__ grad, const disp_
     fill_backward_pixel<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, extra_d + b * HW, 1, HW, lev,
                                                          eflag + b * HW, H, W, y, x, k);
   }
-}
-
-// Pass k of the transposed filling in term form (PSEUDOSTEREO_CUDA_FILL=term; render_common.h's fill_backward_term):
-// only the level-k pixels work, each storing its own term once; they are holes, so a warp per row walks the row's
-// hole list.
-template <typename img_t, typename disp_t>
-__global__ void fill_backward_term_list_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
-                                               at::opmath_type<img_t>* term, at::opmath_type<disp_t>* term_d,
-                                               const uint8_t* __restrict__ level, const int* __restrict__ hole_list,
-                                               const int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H,
-                                               int64_t W, int k, int F) {
-  const int64_t HW = H * W;
-  for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
-    const uint8_t* lev = level + b * HW;
-    if (lev[y * W + x] != k) return;
-    fill_backward_term<img_t, at::opmath_type<img_t>>(grad + b * C * HW, term + b * C * HW, C, HW, lev, H, W, y, x,
-                                                      k, F);
-    fill_backward_term<disp_t, at::opmath_type<disp_t>>(grad_d + b * HW, term_d + b * HW, 1, HW, lev, H, W, y, x, k,
-                                                        F);
-  });
 }
 
 // The gather after the term passes (render_common.h's gather_backward_term_pixel).

@@ -100,27 +100,7 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
   }
 }
 
-// Pass k at the unfilled pixel (x, y) of image b: the mean of its neighbours filled before pass k, or, in the
-// last pass, the source pixel when none is.
-template <typename img_t, typename disp_t>
-__device__ __forceinline__ void fill_unfilled_at(const img_t* image, const disp_t* disp, img_t* out, disp_t* rdisp,
-                                                 uint8_t* level, int64_t b, int64_t y, int64_t x, int64_t C,
-                                                 int64_t H, int64_t W, int k, bool last) {
-  const int64_t HW = H * W;
-  const int64_t p = y * W + x;
-  uint8_t* lev = level + b * HW;
-  const uint32_t m = neighbours_below(lev, H, W, y, x, k);
-  if (m != 0) {
-    fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
-    fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
-    level_store(lev + p, static_cast<uint8_t>(k));
-  } else if (last) {
-    copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
-    copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
-  }
-}
-
-// The same at the flat index i over B*H*W.
+// fill_unfilled_at (hole_lists.cuh) at the flat index i over B*H*W.
 template <typename img_t, typename disp_t>
 __device__ __forceinline__ void fill_unfilled_pixel(const img_t* image, const disp_t* disp, img_t* out,
                                                     disp_t* rdisp, uint8_t* level, int64_t i, int64_t C, int64_t H,
@@ -171,20 +151,6 @@ __global__ void fill_pixel_pass_kernel(const img_t* __restrict__ image, const di
     if (LevelLoad()(level + i) != kUnfilled) continue;
     fill_unfilled_pixel(image, disp, out, rdisp, level, i, C, H, W, k, last);
   }
-}
-
-// One fill pass over the splat's per-row hole lists (PSEUDOSTEREO_CUDA_FILL=term): one warp per image row, its
-// lanes on the row's holes, so a pass reads neither the level map of landed pixels nor divides flat indices.
-// A hole filled in an earlier pass stays in the list and is skipped by its level.
-template <typename img_t, typename disp_t>
-__global__ void fill_list_pass_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
-                                      img_t* out, disp_t* rdisp, uint8_t* level, const int* __restrict__ hole_list,
-                                      const int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H,
-                                      int64_t W, int k, bool last) {
-  for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
-    if (LevelLoad()(level + (b * H + y) * W + x) != kUnfilled) return;
-    fill_unfilled_at(image, disp, out, rdisp, level, b, y, x, C, H, W, k, last);
-  });
 }
 
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at::Tensor& image_in,

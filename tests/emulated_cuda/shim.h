@@ -1,6 +1,7 @@
-// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh and fill_bits.cuh, so that its kernels compile with g++
-// and run on the CPU: a kernel is called once per thread of one block (real std::threads), __syncthreads is a
-// std::barrier, and a launch covers the whole grid through the kernels' own grid-stride loops (gridDim = 1).
+// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh, fill_bits.cuh and hole_lists.cuh, so that their
+// kernels compile with g++ and run on the CPU: a kernel is called once per thread of one block (real std::threads),
+// __syncthreads is a std::barrier, a warp ballot a barrier of its 32 threads, and a launch covers the whole grid
+// through the kernels' own grid-stride loops (gridDim = 1).
 // Used only by tests/test_cuda_tiles_emulated.py; it checks the tiles' index and halo logic and the
 // per-pixel arithmetic on machines without a GPU. Races between blocks, and timing, are the device's to test.
 #pragma once
@@ -8,6 +9,8 @@
 #include <atomic>
 #include <barrier>
 #include <cstdint>
+#include <cstdio>
+#include <cstdlib>
 
 #define __global__
 #define __device__
@@ -23,10 +26,31 @@ inline thread_local emu_dim3 threadIdx;
 inline emu_dim3 blockIdx{0, 0, 0}, gridDim{1, 1, 1}, blockDim{256, 1, 1};
 inline std::barrier<>* emu_barrier = nullptr;
 inline std::atomic<int> emu_or{0};
+// one barrier and one ballot word per warp of 32 threads (run_block sets them up)
+constexpr int kEmuMaxWarps = 32;
+inline std::barrier<>* emu_warp_barrier[kEmuMaxWarps] = {};
+inline std::atomic<uint32_t> emu_ballot[kEmuMaxWarps];
 
 inline void __syncthreads() { emu_barrier->arrive_and_wait(); }
 
 inline int __popc(uint32_t v) { return __builtin_popcount(v); }
+
+// The full-warp ballot (the kernels here call it with every lane of the warp): lane i's predicate in bit i.
+inline uint32_t __ballot_sync(uint32_t mask, int pred) {
+  if (mask != 0xffffffffu) {
+    std::fprintf(stderr, "__ballot_sync: only the full mask is emulated\n");
+    std::abort();
+  }
+  const unsigned w = threadIdx.x / 32, lane = threadIdx.x % 32;
+  std::barrier<>& bar = *emu_warp_barrier[w];
+  if (pred) emu_ballot[w].fetch_or(1u << lane);
+  bar.arrive_and_wait();
+  const uint32_t v = emu_ballot[w].load();
+  bar.arrive_and_wait();  // every lane has read v
+  if (lane == 0) emu_ballot[w].store(0);
+  bar.arrive_and_wait();  // cleared before the next ballot
+  return v;
+}
 
 struct uint4 {
   uint32_t x, y, z, w;

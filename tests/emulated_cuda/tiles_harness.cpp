@@ -1,12 +1,14 @@
-// The tile kernels of csrc/cuda/fill_tiles.cuh and fill_bits.cuh, compiled for the host with shim.h and run as one
-// block of kTileThreads (kBitsThreads) threads, and the term backward's per-pixel steps in its kernels' order
-// (tests/test_cuda_tiles_emulated.py).
+// The tile kernels of csrc/cuda/fill_tiles.cuh and fill_bits.cuh and the hole-list kernels of hole_lists.cuh (the
+// term mode), compiled for the host with shim.h and run as one block of kTileThreads (kBitsThreads, kThreads)
+// threads (tests/test_cuda_tiles_emulated.py).
 #include "shim.h"
 #include <torch/extension.h>
+#include <memory>
 #include <thread>
 #include <vector>
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "cuda/hole_lists.cuh"
 #include "render_checks.h"
 namespace pseudostereo {
 // the block's dynamic shared memory (the kernels declare it extern)
@@ -16,11 +18,18 @@ alignas(16) unsigned char gather_smem[48 * 1024];  // fill_bits.cuh's row gather
 }  // namespace pseudostereo
 using namespace pseudostereo;
 
-// Runs f once on each of `threads` threads, with a barrier for __syncthreads.
+// Runs f once on each of `threads` threads, with a barrier for __syncthreads and one per warp for the ballots.
 template <typename F>
 void run_block(int threads, F f) {
+  TORCH_CHECK(threads % 32 == 0 && threads / 32 <= kEmuMaxWarps, "run_block: ", threads, " threads");
   std::barrier<> bar(threads);
   emu_barrier = &bar;
+  std::vector<std::unique_ptr<std::barrier<>>> warp_bars;
+  for (int w = 0; w < threads / 32; ++w) {
+    warp_bars.push_back(std::make_unique<std::barrier<>>(32));
+    emu_warp_barrier[w] = warp_bars.back().get();
+    emu_ballot[w].store(0);
+  }
   std::vector<std::thread> ts;
   for (int t = 0; t < threads; ++t) ts.emplace_back([&, t] { threadIdx.x = t; f(); });
   for (auto& t : ts) t.join();
@@ -117,36 +126,83 @@ std::vector<at::Tensor> bwd(at::Tensor grad, at::Tensor grad_d, at::Tensor disp,
   return {gimg, gdisp};
 }
 
-// The fill levels of a hole mask: by fill_level's ring scan, or (separable) by the term kernels' two steps,
-// row_distance over all pixels, then level_from_rows.
+// Per-row hole lists of a hole mask and the term mode's levels, by hole_lists.cuh's list_row_holes and
+// list_hole_levels, each one launch of kThreads threads.
+struct Lists {
+  at::Tensor level, hole_list, hole_count;
+};
+Lists list_levels(const at::Tensor& hole, int F) {
+  const int64_t B = hole.size(0), H = hole.size(2), W = hole.size(3);
+  Lists L;
+  L.level = at::full({B, 1, H, W}, 77, hole.options().dtype(at::kByte));  // 77: a level no kernel wrote
+  L.hole_list = at::full({B * H * W}, -1, hole.options().dtype(at::kInt));
+  L.hole_count = at::full({B * H}, -1, hole.options().dtype(at::kInt));
+  at::Tensor hd = at::full({B, 1, H, W}, 77, hole.options().dtype(at::kByte));
+  run_block(kThreads, [&] {
+    list_row_holes(hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), L.level.data_ptr<uint8_t>(),
+                   L.hole_list.data_ptr<int>(), L.hole_count.data_ptr<int>(), B * H, W, F);
+  });
+  run_block(kThreads, [&] {
+    list_hole_levels(hd.data_ptr<uint8_t>(), L.level.data_ptr<uint8_t>(), L.hole_list.data_ptr<int>(),
+                     L.hole_count.data_ptr<int>(), B * H, H, W, F);
+  });
+  return L;
+}
+
+// The fill levels of a hole mask: by fill_level's ring scan, or (separable) by the term kernels' two steps.
 at::Tensor levels(at::Tensor hole, int64_t F, bool separable) {
+  if (separable) return list_levels(hole, static_cast<int>(F)).level;
   const int64_t B = hole.size(0), H = hole.size(2), W = hole.size(3), HW = H * W;
   at::Tensor level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
-  at::Tensor hd = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
   uint8_t* lev = level.data_ptr<uint8_t>();
-  uint8_t* hdp = hd.data_ptr<uint8_t>();
   const bool* hl = hole.data_ptr<bool>();
-  if (separable)
-    for (int64_t r = 0; r < B * H; ++r)
-      for (int64_t x = 0; x < W; ++x) hdp[r * W + x] = row_distance(hl + r * W, W, 0, x, static_cast<int>(F));
   for (int64_t b = 0; b < B; ++b)
     for (int64_t y = 0; y < H; ++y)
-      for (int64_t x = 0; x < W; ++x)
-        lev[b * HW + y * W + x] = separable ? level_from_rows(hdp + b * HW, H, W, y, x, static_cast<int>(F))
-                                            : fill_level(hl + b * HW, H, W, y, x, static_cast<int>(F));
+      for (int64_t x = 0; x < W; ++x) lev[b * HW + y * W + x] = fill_level(hl + b * HW, H, W, y, x, static_cast<int>(F));
   return level;
 }
 
-// The CUDA term backward's per-pixel steps (render_common.h's fill_backward_term and gather_backward_term_pixel),
-// in the order its kernels run them: levels, passes k = F .. 1 over the level-k pixels, the gather. The terms
-// start as NaN, so a read of one that no pass wrote shows in the result.
+// The hole lists of a hole mask, as (hole_list, hole_count): each row's hole columns, in increasing order.
+std::vector<at::Tensor> hole_lists(at::Tensor hole, int64_t F) {
+  const Lists L = list_levels(hole, static_cast<int>(F));
+  return {L.hole_list, L.hole_count};
+}
+
+// The term mode's forward passes (fill_list_pass_kernel, one launch of kThreads threads a pass) over the lists of
+// `hole`; out and rdisp hold the splat (render with fill_iters=0) and are filled in place.
+void fwd_lists(at::Tensor image, at::Tensor disp, at::Tensor out, at::Tensor rdisp, at::Tensor hole,
+               int64_t fill_iters) {
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  const int F = effective_fill_iters(fill_iters, H, W);
+  Lists L = list_levels(hole, F);
+  // the splat's level map: 0 landed, kUnfilled at holes
+  L.level.copy_(at::where(hole, at::full({}, int(kUnfilled), L.level.options()), at::zeros({}, L.level.options())));
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      for (int k = 1; k <= F; ++k)
+        run_block(kThreads, [&] {
+          fill_list_pass_kernel<img_t, disp_t>(image.data_ptr<img_t>(), disp.data_ptr<disp_t>(),
+                                               out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+                                               L.level.data_ptr<uint8_t>(), L.hole_list.data_ptr<int>(),
+                                               L.hole_count.data_ptr<int>(), B * H, C, H, W, k, k == F);
+        });
+    });
+  });
+}
+
+// The CUDA term backward: the hole lists and levels, the passes k = F .. 1 (fill_backward_term_list_kernel, one
+// launch of kThreads threads each), then the gather's per-pixel steps (render_common.h's
+// gather_backward_term_pixel) over every pixel. The terms start as NaN, so a read of one that no pass wrote
+// shows in the result.
 std::vector<at::Tensor> bwd_term(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole,
                                  at::Tensor valid, double baseline, int64_t fill_iters) {
   const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3), HW = H * W;
   const int F = effective_fill_iters(fill_iters, H, W);
   at::Tensor gimg = at::empty_like(grad), gdisp = at::empty_like(grad_d);
-  at::Tensor level = levels(hole, F, true);
-  uint8_t* lev = level.data_ptr<uint8_t>();
+  const Lists L = list_levels(hole, F);
+  uint8_t* lev = L.level.data_ptr<uint8_t>();
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "i", [&] {
     using img_t = scalar_t;
     using ia = at::opmath_type<img_t>;
@@ -159,13 +215,10 @@ std::vector<at::Tensor> bwd_term(at::Tensor grad, at::Tensor grad_d, at::Tensor 
       ia* ep = e.data_ptr<ia>();
       da* edp = ed.data_ptr<da>();
       for (int k = F; k >= 1; --k)
-        for (int64_t b = 0; b < B; ++b)
-          for (int64_t y = 0; y < H; ++y)
-            for (int64_t x = 0; x < W; ++x) {
-              if (lev[b * HW + y * W + x] != k) continue;
-              fill_backward_term<img_t, ia>(g + b * C * HW, ep + b * C * HW, C, HW, lev + b * HW, H, W, y, x, k, F);
-              fill_backward_term<disp_t, da>(gd + b * HW, edp + b * HW, 1, HW, lev + b * HW, H, W, y, x, k, F);
-            }
+        run_block(kThreads, [&] {
+          fill_backward_term_list_kernel<img_t, disp_t>(g, gd, ep, edp, lev, L.hole_list.data_ptr<int>(),
+                                                        L.hole_count.data_ptr<int>(), B * H, C, H, W, k, F);
+        });
       const disp_t* dp = disp.data_ptr<disp_t>();
       const bool* vp = valid.data_ptr<bool>();
       const float bl = static_cast<float>(baseline);
@@ -189,4 +242,6 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("bwd", &bwd);
   m.def("bwd_term", &bwd_term);
   m.def("levels", &levels);
+  m.def("hole_lists", &hole_lists);
+  m.def("fwd_lists", &fwd_lists);
 }
