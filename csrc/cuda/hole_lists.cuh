@@ -4,9 +4,11 @@
 // Everything here but the splat also compiles for the host (tests/emulated_cuda), where it runs as one block.
 #pragma once
 
+#include <ATen/ATen.h>
 #include <ATen/OpMathType.h>
 
 #include <cstdint>
+#include <limits>
 
 #include "cuda/launch.cuh"
 #include "render_common.h"
@@ -15,6 +17,16 @@ namespace pseudostereo {
 
 // Blocks of kThreads for one warp per row.
 inline int64_t blocks_for_rows(int64_t rows) { return blocks_for(rows * 32); }
+
+// Uninitialised lists for `rows` rows of W columns (int32 columns, at most W per row) on the device of `like`;
+// the kernel that lists the holes writes every count and every entry that is read.
+struct HoleLists {
+  at::Tensor list, count;
+};
+inline HoleLists empty_hole_lists(int64_t rows, int64_t W, const at::Tensor& like, const char* op) {
+  TORCH_CHECK(W <= std::numeric_limits<int>::max(), op, ": W = ", W, " is too large for the hole lists");
+  return {at::empty({rows * W}, like.options().dtype(at::kInt)), at::empty({rows}, like.options().dtype(at::kInt))};
+}
 
 // Calls body(b, y, x) at every listed hole, the lanes of a warp on the holes of one row (in list order, 32 at a
 // time); a kernel launched with blocks_for_rows(rows) blocks of a multiple of 32 threads.

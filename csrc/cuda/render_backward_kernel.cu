@@ -21,7 +21,6 @@
 #include <c10/cuda/CUDAStream.h>
 #include <torch/library.h>
 
-#include <limits>
 #include <tuple>
 
 #include "cuda/fill_bits.cuh"
@@ -154,22 +153,21 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const bool bits = mode == FillMode::kBits;  // with tiles: the bits kernel, not the tile kernel, before the gather
   const bool early_exit = mode != FillMode::kGroup;  // tile mode beyond kTileMaxFill passes: per pixel
   const bool term = mode == FillMode::kTerm;           // the per-pixel passes in term form
-  at::Tensor level, eflag, flags, hole_list, hole_count;
+  at::Tensor level, eflag, flags;
+  HoleLists hl;  // term mode
   if (tiles) {
     if (F > 0) flags = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
   } else {
     level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
     if (term) {  // separable levels over per-row hole lists; the term form has no flags
-      TORCH_CHECK(W <= std::numeric_limits<int>::max(), "render_backward: W = ", W, " is too large for the hole lists");
+      hl = empty_hole_lists(B * H, W, hole, "render_backward");
       const at::Tensor hd = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
-      hole_list = at::empty({B * H * W}, hole.options().dtype(at::kInt));
-      hole_count = at::empty({B * H}, hole.options().dtype(at::kInt));
       row_list_kernel<<<blocks_for_rows(B * H), kThreads, 0, stream>>>(
-          hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hole_list.data_ptr<int>(),
-          hole_count.data_ptr<int>(), B * H, W, F);
+          hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hl.list.data_ptr<int>(),
+          hl.count.data_ptr<int>(), B * H, W, F);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
       level_list_kernel<<<blocks_for_rows(B * H), kThreads, 0, stream>>>(
-          hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hole_list.data_ptr<int>(), hole_count.data_ptr<int>(),
+          hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hl.list.data_ptr<int>(), hl.count.data_ptr<int>(),
           B * H, H, W, F);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
     } else {
@@ -242,7 +240,7 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
             for (int k = F; k >= 1; --k) {
               fill_backward_term_list_kernel<img_t, disp_t><<<blocks_for_rows(B * H), kThreads, 0, stream>>>(
                   grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, level.data_ptr<uint8_t>(),
-                  hole_list.data_ptr<int>(), hole_count.data_ptr<int>(), B * H, C, H, W, k, F);
+                  hl.list.data_ptr<int>(), hl.count.data_ptr<int>(), B * H, C, H, W, k, F);
               C10_CUDA_KERNEL_LAUNCH_CHECK();
             }
             const dim3 grid(static_cast<unsigned>(blocks_for(W)), static_cast<unsigned>(std::min<int64_t>(H, 65535)),

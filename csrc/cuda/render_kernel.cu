@@ -25,7 +25,6 @@
 #include <c10/cuda/CUDAStream.h>
 #include <torch/library.h>
 
-#include <limits>
 #include <tuple>
 
 #include "cuda/fill_bits.cuh"
@@ -187,12 +186,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   const int64_t grid_rows = std::min<int64_t>(rows, int64_t(1) << 20);
   // term mode: the splat lists each row's holes (column indices, at most W per row) for the passes
   const bool lists = mode == FillMode::kTerm && F > 0;
-  at::Tensor hole_list, hole_count;
-  if (lists) {
-    TORCH_CHECK(W <= std::numeric_limits<int>::max(), "render: W = ", W, " is too large for the hole lists");
-    hole_list = at::empty({rows * W}, image.options().dtype(at::kInt));
-    hole_count = at::empty({rows}, image.options().dtype(at::kInt));
-  }
+  HoleLists hl;
+  if (lists) hl = empty_hole_lists(rows, W, image, "render");
 
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "render_cuda_image", [&] {
     using img_t = scalar_t;
@@ -207,7 +202,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
           image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
           hole.data_ptr<bool>(), valid.data_ptr<bool>(), (tiles || bits) ? nullptr : level.data_ptr<uint8_t>(),
           use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()),
-          lists ? hole_list.data_ptr<int>() : nullptr, lists ? hole_count.data_ptr<int>() : nullptr, rows, C, H, W,
+          lists ? hl.list.data_ptr<int>() : nullptr, lists ? hl.count.data_ptr<int>() : nullptr, rows, C, H, W,
           static_cast<float>(baseline), !bits);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
       if (bits) {
@@ -237,8 +232,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
         if (lists) {
           fill_list_pass_kernel<img_t, disp_t><<<blocks_for_rows(rows), kThreads, 0, stream>>>(
               image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
-              rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), hole_list.data_ptr<int>(),
-              hole_count.data_ptr<int>(), rows, C, H, W, k, k == F);
+              rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), hl.list.data_ptr<int>(), hl.count.data_ptr<int>(),
+              rows, C, H, W, k, k == F);
         } else if (per_pixel) {
           fill_pixel_pass_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
               image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
