@@ -1,0 +1,48 @@
+"""The GPU-machine scripts in benchmarks/ (a device call is too scarce to spend on a shell syntax error), and the
+build stamp that decides whether gpu_all.sh may reuse an extension instead of building it."""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = sorted((ROOT / "benchmarks").glob("*.sh"))
+pytestmark = pytest.mark.skipif(not SCRIPTS or shutil.which("bash") is None, reason="needs the checkout and bash")
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
+def test_script_parses(script):
+    subprocess.run(["bash", "-n", str(script)], check=True, capture_output=True)
+
+
+def _stamp(tree: Path, arch: str = "9.0") -> str:
+    env = {"PATH": "/usr/bin:/bin", "PYTHON": sys.executable, "TORCH_CUDA_ARCH_LIST": arch}
+    out = subprocess.run(["bash", str(tree / "benchmarks" / "ext_stamp.sh")], check=True, capture_output=True,
+                         text=True, env=env)
+    return out.stdout.strip()
+
+
+def test_build_stamp_follows_sources_torch_and_arch(tmp_path):
+    import torch
+
+    tree = tmp_path / "tree"
+    shutil.copytree(ROOT / "csrc", tree / "csrc")
+    shutil.copy(ROOT / "setup.py", tree / "setup.py")
+    (tree / "benchmarks").mkdir()
+    shutil.copy(ROOT / "benchmarks" / "ext_stamp.sh", tree / "benchmarks" / "ext_stamp.sh")
+    first = _stamp(tree)
+    assert first.startswith(f"torch={torch.__version__} arch=9.0 sources=")
+    assert _stamp(tree) == first
+    assert _stamp(tree, arch="8.0") != first
+    header = tree / "csrc" / "render_common.h"
+    header.write_text(header.read_text() + "\n// changed\n")
+    changed = _stamp(tree)
+    assert changed != first
+    (tree / "csrc" / "cuda" / "new.cuh").write_text("#pragma once\n")
+    assert _stamp(tree) not in (first, changed)
+    (tree / "setup.py").write_text((tree / "setup.py").read_text() + "\n# changed\n")
+    assert _stamp(tree) not in (first, changed)
