@@ -12,6 +12,8 @@
 #                                                #   one call: CUDA tests, timings, sanitizers
 #   OUT=dir bash benchmarks/gpu_all.sh ncu      # Nsight Compute counters of every render kernel (one fwd + bwd)
 #   OUT=dir bash benchmarks/gpu_all.sh psmnet   # PSMNet fp32 peak memory: lean regression, dense, checkpointed
+# The build (about 90 s) is skipped when the machine already holds one of these very sources, or when the call
+# carries .device-prebuilt/ from benchmarks/prebuild_device_ext.sh (made on a CPU machine) with a matching stamp.
 set -uo pipefail
 PHASE=${1:-all}
 # The device tool returns at most 8 files from $OUT: the logs are written to $LOGS and packed into
