@@ -28,20 +28,28 @@ inline HoleLists empty_hole_lists(int64_t rows, int64_t W, const at::Tensor& lik
   return {at::empty({rows * W}, like.options().dtype(at::kInt)), at::empty({rows}, like.options().dtype(at::kInt))};
 }
 
+// Calls body(r, lane) for the rows r of one warp, every lane of the warp on the same row (so the body may use
+// full-warp ballots); a kernel launched with blocks_for_rows(rows) blocks of a multiple of 32 threads.
+template <typename Body>
+__device__ __forceinline__ void for_each_row_of_warp(int64_t rows, Body body) {
+  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
+  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
+       r += int64_t(gridDim.x) * warps_per_block)
+    body(r, lane);
+}
+
 // Calls body(b, y, x) at every listed hole, the lanes of a warp on the holes of one row (in list order, 32 at a
-// time); a kernel launched with blocks_for_rows(rows) blocks of a multiple of 32 threads.
+// time).
 template <typename Body>
 __device__ __forceinline__ void for_each_listed_hole(const int* __restrict__ hole_list,
                                                      const int* __restrict__ hole_count, int64_t rows, int64_t H,
                                                      int64_t W, Body body) {
-  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
-  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
-       r += int64_t(gridDim.x) * warps_per_block) {
+  for_each_row_of_warp(rows, [&](int64_t r, int lane) {
     const int n = hole_count[r];
-    if (n == 0) continue;
+    if (n == 0) return;
     const int64_t b = r / H, y = r - b * H;
     for (int j = lane; j < n; j += 32) body(b, y, static_cast<int64_t>(hole_list[r * W + j]));
-  }
+  });
 }
 
 // The levels of term mode, in two separable steps (render_common.h's row_distance and level_from_rows) with
@@ -52,9 +60,7 @@ __device__ __forceinline__ void for_each_listed_hole(const int* __restrict__ hol
 __device__ __forceinline__ void list_row_holes(const bool* __restrict__ hole, uint8_t* __restrict__ hd,
                                                uint8_t* __restrict__ level, int* __restrict__ hole_list,
                                                int* __restrict__ hole_count, int64_t rows, int64_t W, int F) {
-  const int warps_per_block = blockDim.x / 32, lane = threadIdx.x & 31;
-  for (int64_t r = blockIdx.x * int64_t(warps_per_block) + threadIdx.x / 32; r < rows;
-       r += int64_t(gridDim.x) * warps_per_block) {
+  for_each_row_of_warp(rows, [&](int64_t r, int lane) {
     const bool* hrow = hole + r * W;
     int n = 0;
     for (int64_t x0 = 0; x0 < W; x0 += 32) {
@@ -69,7 +75,7 @@ __device__ __forceinline__ void list_row_holes(const bool* __restrict__ hole, ui
       }
     }
     if (lane == 0) hole_count[r] = n;
-  }
+  });
 }
 
 __device__ __forceinline__ void list_hole_levels(const uint8_t* __restrict__ hd, uint8_t* __restrict__ level,
