@@ -44,17 +44,15 @@ if [[ -f pseudostereo/_C.stamp && $(cat pseudostereo/_C.stamp) == "$stamp" ]] &&
   echo "build: extension with CUDA already built ($stamp)"
 elif [[ -f .device-prebuilt/STAMP && $(cat .device-prebuilt/STAMP) == "$stamp" ]] \
     && cp .device-prebuilt/_C.abi3.so pseudostereo/_C.abi3.so && has_cuda; then
-  echo "$stamp" > pseudostereo/_C.stamp
   echo "build: prebuilt extension from .device-prebuilt ($stamp)"
 else
   [[ -f .device-prebuilt/STAMP ]] && echo "build: .device-prebuilt ($(cat .device-prebuilt/STAMP)) does not match $stamp or does not load"
   rm -f pseudostereo/_C.stamp pseudostereo/_C*.so
   MAX_JOBS=16 PSEUDOSTEREO_FORCE_CUDA=1 python setup.py build_ext --inplace > "$LOGS/build.log" 2>&1 \
     || { tr '\r' '\n' < "$LOGS/build.log" | grep -a -A3 error | head -30; pack; exit 1; }
-  echo "$stamp" > pseudostereo/_C.stamp
   echo "build: $(( $(date +%s) - t0 )) s"
 fi
-echo "$stamp" > "$LOGS/stamp.txt"
+echo "$stamp" | tee pseudostereo/_C.stamp > "$LOGS/stamp.txt"
 if [[ $PHASE == render || $PHASE == all ]]; then
   step pytest_render 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
   grep -a -E "FAILED|ERROR" "$LOGS/pytest_render.txt" | head -12; tail -1 "$LOGS/pytest_render.txt"

@@ -43,6 +43,7 @@ def test_build_stamp_follows_sources_torch_and_arch(tmp_path):
     changed = _stamp(tree)
     assert changed != first
     (tree / "csrc" / "cuda" / "new.cuh").write_text("#pragma once\n")
-    assert _stamp(tree) not in (first, changed)
+    added = _stamp(tree)
+    assert added not in (first, changed)
     (tree / "setup.py").write_text((tree / "setup.py").read_text() + "\n# changed\n")
-    assert _stamp(tree) not in (first, changed)
+    assert _stamp(tree) not in (first, changed, added)
