@@ -312,11 +312,16 @@ def write_json(obj, path) -> Path:
     return p
 
 
-def _versions() -> dict:
+def versions() -> dict:
+    """The versions a result depends on, down to the CPU's vector ISA (docs/training.md: torch and OpenCV sum and
+    interpolate differently across them, so the last digits of a trained model's numbers do too)."""
+    import cv2
+
     from . import __version__
 
     return {"pseudostereo": __version__, "torch": torch.__version__, "numpy": np.__version__,
-            "python": platform.python_version()}
+            "opencv": cv2.__version__, "python": platform.python_version(),
+            "cpu_capability": torch.backends.cpu.get_cpu_capability()}
 
 
 def _parse_size(text: str | None):
@@ -400,7 +405,7 @@ def run_eval(args) -> int:
     print(format_table(res))
     if args.json:
         out = {"command": "eval", "dataset": args.dataset, "root": args.root, "split": args.split,
-               "dataset_options": _dataset_kwargs(args), "source": source, "result": res, "versions": _versions()}
+               "dataset_options": _dataset_kwargs(args), "source": source, "result": res, "versions": versions()}
         print(f"wrote {write_json(out, args.json)}")
     if args.save_vis:
         print(f"pictures in {args.save_vis}")

@@ -29,6 +29,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from .checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import Config, from_dict, resolve, save_yaml, to_dict
+from .evaluate import versions
 from .framework import PseudoStereoFramework
 
 __all__ = ["train", "TrainResult", "TrainingError", "StepSampler", "evaluate", "build_train_dataset", "lr_factor",
@@ -516,7 +517,8 @@ def train(cfg: Config | None, out_dir: str | Path, resume: str | Path | None = N
     if cfg.eval.dataset and is_main and (cfg.eval.before_after or cfg.eval.every):
         result.eval_after = evaluate(model, cfg, device)
         with open(out_dir / "eval.json", "w") as f:
-            json.dump({"before": result.eval_before, "after": result.eval_after}, f, indent=2, default=float)
+            json.dump({"before": result.eval_before, "after": result.eval_after, "versions": versions()}, f,
+                      indent=2, default=float)
     log.close()
     result.seconds = time.perf_counter() - t_start
     return result

@@ -1,12 +1,14 @@
 """`pseudostereo train` / `pseudostereo infer` end to end with tiny settings, and every bad-input case."""
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 import warnings
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -45,6 +47,10 @@ def trained(tmp_path_factory):
 def test_train_end_to_end_writes_run_folder(trained, capsys):
     for name in ("config.yaml", "log.txt", "checkpoint.pt", "prediction.png", "eval.json"):
         assert (trained / name).is_file(), name
+    # what the numbers depend on (docs/training.md): down to OpenCV's version and the CPU's vector ISA
+    env = json.loads((trained / "eval.json").read_text())["versions"]
+    assert env["torch"] == torch.__version__ and env["opencv"] == cv2.__version__
+    assert env["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     ck = load_checkpoint(trained / "checkpoint.pt")
     assert ck["step"] == 3 and ck["config"]["framework"]["preset"] == "g"
     model, cfg = load_model(trained / "checkpoint.pt")
