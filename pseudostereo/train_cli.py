@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import time
 from pathlib import Path
 
@@ -148,6 +149,13 @@ def cmd_train(args) -> int:
         res = train(cfg, out, resume=args.resume, progress=not args.no_progress)
     except TrainingError as exc:
         raise CLIError(str(exc)) from None
+    if res.interrupted is not None:
+        if rank == 0:
+            print(f"{res.interrupted}: stopped at step {res.steps} of {cfg.train.steps}; checkpoint: {res.checkpoint}\n"
+                  f"continue with: pseudostereo train --resume {res.checkpoint}")
+        if torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+        return 128 + int(getattr(signal, res.interrupted))  # the shell's code for "ended by this signal"
     if rank == 0:
         if res.losses:
             n = max(len(res.losses) // 10, 1)

@@ -16,7 +16,9 @@ import json
 import math
 import os
 import random
+import signal
 import sys
+import threading
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -50,6 +52,7 @@ class TrainResult:
     eval_before: dict | None = None
     eval_after: dict | None = None
     seconds: float = 0.0
+    interrupted: str | None = None  # "SIGINT" / "SIGTERM": stopped early by that signal, checkpoint at `steps`
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -93,6 +96,42 @@ def _worker_init(worker_id: int) -> None:
     from .data.pipeline import worker_init_fn
 
     worker_init_fn(worker_id)
+    # Ctrl-C in a terminal and a scheduler's SIGTERM reach the whole process group: the workers leave the stop
+    # to the main process (StopSignals), which finishes its step, saves and then shuts them down.
+    for sig in StopSignals.SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+
+
+class StopSignals:
+    """While active (main thread only), SIGINT and SIGTERM ask the training loop to stop after the current step
+    with a checkpoint, instead of killing the process mid-step; a second SIGINT aborts at once
+    (KeyboardInterrupt). A signal the process ignores (e.g. SIGINT of a background job) stays ignored."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._previous: dict = {}
+
+    def _handler(self, signum, frame) -> None:
+        name = signal.Signals(signum).name
+        if self.received is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.received = self.received or name
+        print(f"\n{name}: stopping after this step with a checkpoint (Ctrl-C again aborts at once)",
+              file=sys.stderr, flush=True)
+
+    def __enter__(self) -> "StopSignals":
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                if signal.getsignal(sig) is not signal.SIG_IGN:
+                    self._previous[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, old in self._previous.items():
+            signal.signal(sig, old)
+        self._previous.clear()
 
 
 class SeededSamples(Dataset):
@@ -320,12 +359,13 @@ def _init_distributed() -> tuple[int, int, int]:
     return dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0"))
 
 
-def _all_ok(flag: bool, device: torch.device, world: int) -> bool:
+def _any_rank(flags: list[bool], device: torch.device, world: int) -> list[bool]:
+    """Each flag, true if it is true on any rank (one all-reduce for all of them)."""
     if world <= 1:
-        return flag
-    t = torch.tensor([0.0 if flag else 1.0], device=device)
+        return list(flags)
+    t = torch.tensor([1.0 if f else 0.0 for f in flags], device=device)
     dist.all_reduce(t)
-    return t.item() == 0.0
+    return [v > 0.0 for v in t.tolist()]
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -346,6 +386,9 @@ def train(cfg: Config | None, out_dir: str | Path, resume: str | Path | None = N
         progress: draw the progress bar on stderr (rank 0).
         stop_after: stop (with a checkpoint) once this global step is reached (tests: simulate a kill).
         data: optional ``(dataset, pipeline)`` instead of :func:`build_train_dataset` (tests).
+
+    SIGINT / SIGTERM during the loop stop it after the current step with a checkpoint (:class:`StopSignals`);
+    the result then says which signal (``interrupted``) and the step reached.
     """
     t_start = time.perf_counter()
     rank, world, local_rank = _init_distributed()
@@ -445,70 +488,81 @@ def train(cfg: Config | None, out_dir: str | Path, resume: str | Path | None = N
 
     model.train()
     params = [p for p in model.parameters() if p.requires_grad]
-    step = start
-    for step, batch in zip(range(start, tc.steps), loader):
-        batch = _to_device(batch, device)
-        out = net(batch, step)
-        loss = out.loss
+    done = start
+    with StopSignals() as stop:
+        for step, batch in zip(range(start, tc.steps), loader):
+            batch = _to_device(batch, device)
+            out = net(batch, step)
+            loss = out.loss
 
-        opt.zero_grad(set_to_none=True)
-        (scaler.scale(loss) if scaler is not None else loss).backward()  # DDP all-reduces gradients here
-        if scaler is not None:
-            scaler.unscale_(opt)
-        max_norm = cfg.optim.grad_clip if cfg.optim.grad_clip else float("inf")
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, max_norm)
-        finite = bool(torch.isfinite(loss).item()) and bool(torch.isfinite(grad_norm).item())
-        if _all_ok(finite, device, world):  # every rank takes the same decision
-            if scaler is not None:
-                scaler.step(opt)
-                scaler.update()
-            else:
-                opt.step()
-            bad_streak = 0
-        else:  # NaN/inf guard: skip the update, keep going unless it keeps happening
             opt.zero_grad(set_to_none=True)
+            (scaler.scale(loss) if scaler is not None else loss).backward()  # DDP all-reduces gradients here
             if scaler is not None:
-                scaler.update()
-            bad_streak += 1
-            result.skipped.append(step)
-            if is_main:
-                log.line(f"# step {step}: non-finite loss or gradient (loss {loss.item()}, grad norm {grad_norm.item()}); "
-                         f"update skipped ({bad_streak} in a row)")
-            if bad_streak >= tc.max_bad_steps:
+                scaler.unscale_(opt)
+            max_norm = cfg.optim.grad_clip if cfg.optim.grad_clip else float("inf")
+            grad_norm = torch.nn.utils.clip_grad_norm_(params, max_norm)
+            finite = bool(torch.isfinite(loss).item()) and bool(torch.isfinite(grad_norm).item())
+            # every rank takes the same decisions: skip the update if any rank is non-finite, stop after this step
+            # if any rank got a stop signal
+            bad, stop_now = _any_rank([not finite, stop.received is not None], device, world)
+            if not bad:
+                if scaler is not None:
+                    scaler.step(opt)
+                    scaler.update()
+                else:
+                    opt.step()
+                bad_streak = 0
+            else:  # NaN/inf guard: skip the update, keep going unless it keeps happening
+                opt.zero_grad(set_to_none=True)
+                if scaler is not None:
+                    scaler.update()
+                bad_streak += 1
+                result.skipped.append(step)
                 if is_main:
-                    checkpoint(step + 1)
-                raise TrainingError(
-                    f"stopped at step {step}: {bad_streak} consecutive non-finite steps (train.max_bad_steps = "
-                    f"{tc.max_bad_steps}); lower optim.lr, set optim.grad_clip, or try train.amp=off"
-                )
-        sched.step()
+                    log.line(f"# step {step}: non-finite loss or gradient (loss {loss.item()}, grad norm {grad_norm.item()}); "
+                             f"update skipped ({bad_streak} in a row)")
+                if bad_streak >= tc.max_bad_steps:
+                    if is_main:
+                        checkpoint(step + 1)
+                    raise TrainingError(
+                        f"stopped at step {step}: {bad_streak} consecutive non-finite steps (train.max_bad_steps = "
+                        f"{tc.max_bad_steps}); lower optim.lr, set optim.grad_clip, or try train.amp=off"
+                    )
+            sched.step()
 
-        loss_v = float(out.stats["loss"])  # one host sync per step (needed for the progress bar anyway)
-        if is_main:
-            result.losses.append((step, loss_v))
-            bar.update(step, loss_v, f"lr {sched.get_last_lr()[0]:.2e}")
-            if (step + 1) % tc.log_every == 0 or step + 1 == tc.steps:
-                vals = {k: float(v) for k, v in out.stats.items()}
-                vals["lr"] = sched.get_last_lr()[0]
-                vals["grad_norm"] = float(grad_norm)
-                log.scalars(step + 1, vals)
-            if tc.image_every and (step + 1) % tc.image_every == 0:
-                log.images(step + 1, out.visuals)
-        if cfg.eval.every and (step + 1) % cfg.eval.every == 0 and is_main:
-            res = evaluate(model, cfg, device)
-            log.line(json.dumps({"step": step + 1, "eval": summarize_eval(res)}))
-            if log.tb:
-                for k, v in summarize_eval(res).items():
-                    log.tb.add_scalar(f"eval/{k}", v, step + 1)
-        done = step + 1
-        if tc.ckpt_every and done % tc.ckpt_every == 0:
-            result.checkpoint = checkpoint(done)
-        if stop_after is not None and done >= stop_after:
-            result.checkpoint = checkpoint(done)
+            loss_v = float(out.stats["loss"])  # one host sync per step (needed for the progress bar anyway)
+            if is_main:
+                result.losses.append((step, loss_v))
+                bar.update(step, loss_v, f"lr {sched.get_last_lr()[0]:.2e}")
+                if (step + 1) % tc.log_every == 0 or step + 1 == tc.steps:
+                    vals = {k: float(v) for k, v in out.stats.items()}
+                    vals["lr"] = sched.get_last_lr()[0]
+                    vals["grad_norm"] = float(grad_norm)
+                    log.scalars(step + 1, vals)
+                if tc.image_every and (step + 1) % tc.image_every == 0:
+                    log.images(step + 1, out.visuals)
+            if cfg.eval.every and (step + 1) % cfg.eval.every == 0 and is_main:
+                res = evaluate(model, cfg, device)
+                log.line(json.dumps({"step": step + 1, "eval": summarize_eval(res)}))
+                if log.tb:
+                    for k, v in summarize_eval(res).items():
+                        log.tb.add_scalar(f"eval/{k}", v, step + 1)
+            done = step + 1
+            if tc.ckpt_every and done % tc.ckpt_every == 0:
+                result.checkpoint = checkpoint(done)
             result.steps = done
-            log.close()
-            return result
-        result.steps = done
+            if stop_now or (stop_after is not None and done >= stop_after):
+                break
+
+    if done < tc.steps and (stop.received is not None or stop_after is not None):
+        # stopped early (a signal, or stop_after in the tests): a checkpoint to resume from exactly
+        result.checkpoint = checkpoint(done)
+        result.interrupted = stop.received
+        if is_main and stop.received is not None:
+            log.line(f"# {stop.received} at step {done} of {tc.steps}: stopped with a checkpoint")
+        log.close()
+        result.seconds = time.perf_counter() - t_start
+        return result
 
     if result.steps == tc.steps and is_main:
         result.checkpoint = checkpoint(tc.steps)

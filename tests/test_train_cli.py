@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -116,6 +118,43 @@ def test_bad_inputs_give_one_line_errors(trained, tmp_path, capsys):
     assert "checkpoint not found" in _err(capsys, ["train", "--resume", str(tmp_path / "nothing.pt")])
 
 
+def _run_until_logged_then(cmd, env, cwd, log: Path, sig, timeout=240):
+    """Start ``cmd`` in a session of its own, wait until ``log`` shows a training step, then send ``sig`` to
+    the whole process group (a terminal's Ctrl-C, a scheduler's SIGTERM); returns the finished process."""
+    p = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    t0 = time.monotonic()
+    try:
+        while not (log.is_file() and '"step"' in log.read_text()):
+            assert p.poll() is None, p.communicate()[1][-3000:]
+            assert time.monotonic() - t0 < timeout, "no training step logged"
+            time.sleep(0.2)
+        os.killpg(p.pid, sig)
+        out, err = p.communicate(timeout=timeout)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    return p.returncode, out, err
+
+
+def test_sigterm_to_the_process_group_stops_with_a_checkpoint(tmp_path):
+    """A scheduler's SIGTERM to the job (main process and data worker): the step finishes, a checkpoint is
+    saved, the exit code is 128 + 15, and the run continues from it with --resume."""
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "pseudostereo", "train", "--out", str(out), *TINY, "--steps", "100000",
+           "--set", "data.workers=1", "--set", "train.log_every=1", "--set", "eval.dataset=null"]
+    rc, stdout, stderr = _run_until_logged_then(cmd, env, tmp_path, out / "log.txt", signal.SIGTERM)
+    assert rc == 128 + signal.SIGTERM, stderr[-3000:]
+    assert "exited unexpectedly" not in stderr  # the worker left the stop to the main process
+    step = load_checkpoint(out / "checkpoint.pt")["step"]
+    assert 1 <= step < 100000
+    assert f"SIGTERM: stopped at step {step} of 100000" in stdout
+    assert f"continue with: pseudostereo train --resume {out / 'checkpoint.pt'}" in stdout
+    assert main(["train", "--resume", str(out / "checkpoint.pt"), "--steps", str(step + 1), "--no-progress"]) == 0
+    assert load_checkpoint(out / "checkpoint.pt")["step"] == step + 1
+
+
 @pytest.mark.slow
 def test_torchrun_gloo_two_processes(tmp_path):
     """`torchrun --nproc_per_node 2 -m pseudostereo train ...` on CPU (gloo): the command issue 7 runs on GPUs."""
@@ -128,6 +167,23 @@ def test_torchrun_gloo_two_processes(tmp_path):
     ck = load_checkpoint(out / "checkpoint.pt")
     assert ck["step"] == 3 and ck["extra"]["world"] == 2
     assert p.stdout.count("pseudostereo train: model tiny") == 1  # rank-0 logging only
+
+
+@pytest.mark.slow
+def test_torchrun_sigterm_stops_every_rank_at_the_same_step(tmp_path):
+    """SIGTERM to a 2-process gloo job: the ranks agree on the step to stop after (no rank waits in a collective
+    for another that left), rank 0 saves it, and the job ends without hanging."""
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", PSEUDOSTEREO_DIST_BACKEND="gloo")
+    out = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "pseudostereo", "train", "--out", str(out), *TINY, "--steps", "100000",
+           "--set", "train.log_every=1", "--set", "eval.dataset=null"]
+    rc, stdout, stderr = _run_until_logged_then(cmd, env, tmp_path, out / "log.txt", signal.SIGTERM)
+    assert rc != 0  # torchrun reports the signal it got
+    ck = load_checkpoint(out / "checkpoint.pt")
+    assert 1 <= ck["step"] < 100000 and ck["extra"]["world"] == 2
+    assert f"SIGTERM: stopped at step {ck['step']} of 100000" in stdout, stderr[-3000:]
+    assert stdout.count("SIGTERM: stopped") == 1  # rank 0 reports
 
 
 def test_resume_from_cli_trains_further_and_rejects_other_options(trained, tmp_path, capsys):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import warnings
 from pathlib import Path
@@ -187,6 +188,67 @@ def test_resume_is_exact(tmp_path, small_data, one_thread):
     assert [l for _, l in full.losses[n:]] == [l for _, l in rest.losses]
     assert (tmp_path / "full" / "config.yaml").is_file() and (tmp_path / "full" / "log.txt").is_file()
     torch.use_deterministic_algorithms(False)
+
+
+class SignalAt(torch.utils.data.Dataset):
+    """``dataset``, which sends this process ``signals`` when sample number ``at`` (0-based, counted over all
+    fetches) is fetched: a Ctrl-C or a scheduler's SIGTERM arriving in the middle of a step."""
+
+    def __init__(self, dataset, at: int, *signals) -> None:
+        self.dataset, self.at, self.signals, self.calls = dataset, at, signals, 0
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, i):
+        if self.calls == self.at:
+            for sig in self.signals:
+                os.kill(os.getpid(), sig)
+        self.calls += 1
+        return self.dataset[i]
+
+
+@pytest.fixture
+def python_sigint():
+    """Python's own SIGINT handler for the test (a background CI job may have inherited SIGINT ignored,
+    which StopSignals leaves alone), and the handlers as they were afterwards."""
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    for s, h in before.items():
+        signal.signal(s, h)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_stop_signal_saves_and_resumes_exactly(tmp_path, small_data, one_thread, python_sigint, sig):
+    """A signal in step 2 (batch 2): the step finishes, a checkpoint at step 3 is written and the handlers are put
+    back; resuming from it gives the weights of an uninterrupted run."""
+    cfg = tiny_cfg(steps=5, **{"train.deterministic": "true", "framework.branch_per": "sample",
+                               "train.threads": one_thread})
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    dataset, pipeline = small_data
+    bpr = cfg.train.batch_size
+    part = train(cfg, tmp_path / "part", progress=False, data=(SignalAt(dataset, 2 * bpr + 1, sig), pipeline))
+    assert part.interrupted == signal.Signals(sig).name and part.steps == 3
+    assert {s: signal.getsignal(s) for s in handlers} == handlers
+    assert ckmod.load_checkpoint(part.checkpoint)["step"] == 3
+    assert f"# {signal.Signals(sig).name} at step 3 of 5" in (tmp_path / "part" / "log.txt").read_text()
+    rest = train(cfg, tmp_path / "part", resume=part.checkpoint, progress=False, data=small_data)
+    full = train(cfg, tmp_path / "full", progress=False, data=small_data)
+    assert rest.steps == full.steps == 5 and rest.interrupted is None
+    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=False)["model"]
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    torch.use_deterministic_algorithms(False)
+
+
+def test_second_sigint_aborts_at_once(tmp_path, small_data, python_sigint):
+    dataset, pipeline = small_data
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny_cfg(steps=5), tmp_path / "r", progress=False,
+              data=(SignalAt(dataset, 1, signal.SIGINT, signal.SIGINT), pipeline))
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 class NaNModel(nn.Module):
