@@ -9,6 +9,7 @@ test_render.py on a GPU.
 """
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -43,15 +44,31 @@ def harness(tmp_path_factory):
         pytest.skip("no C++ toolchain to build the emulation")
     from torch.utils.cpp_extension import load
 
+    # PSEUDOSTEREO_EMULATION_SANITIZER=address|thread|undefined builds the harness with that sanitizer: the host
+    # stand-in for compute-sanitizer's memcheck and racecheck (a block's threads are real threads here). The
+    # sanitizer's runtime must then be preloaded (docs/benchmarks.md, "Sanitizers on the host emulation").
+    sanitizer = os.environ.get("PSEUDOSTEREO_EMULATION_SANITIZER", "")
+    if sanitizer not in ("", "address", "thread", "undefined"):
+        raise ValueError(f"PSEUDOSTEREO_EMULATION_SANITIZER must be address, thread or undefined, got {sanitizer!r}")
+    san = [f"-fsanitize={sanitizer}", "-fno-omit-frame-pointer", "-g"] if sanitizer else []
+    if sanitizer == "undefined":
+        san.append("-fno-sanitize-recover=undefined")
     build = tmp_path_factory.mktemp("tiles_emulated")
-    return load(
-        "pseudostereo_tiles_emulated",
-        [str(ROOT / "tests" / "emulated_cuda" / "tiles_harness.cpp")],
-        extra_include_paths=[str(ROOT / "csrc"), str(ROOT / "tests" / "emulated_cuda")],
-        extra_cflags=["-O1", "-std=c++20", "-ffp-contract=off"],
-        build_directory=str(build),
-        verbose=False,
-    )
+    # the compiler must not run under the preloaded sanitizer runtime (TSan's crashes it)
+    preload = os.environ.pop("LD_PRELOAD", None)
+    try:
+        return load(
+            "pseudostereo_tiles_emulated" + (f"_{sanitizer}" if sanitizer else ""),
+            [str(ROOT / "tests" / "emulated_cuda" / "tiles_harness.cpp")],
+            extra_include_paths=[str(ROOT / "csrc"), str(ROOT / "tests" / "emulated_cuda")],
+            extra_cflags=["-O1", "-std=c++20", "-ffp-contract=off", *san],
+            extra_ldflags=san,
+            build_directory=str(build),
+            verbose=False,
+        )
+    finally:
+        if preload is not None:
+            os.environ["LD_PRELOAD"] = preload
 
 
 def assert_bitwise(a, b, name):
