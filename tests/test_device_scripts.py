@@ -1,5 +1,6 @@
-"""The GPU-machine scripts in benchmarks/ (a device call is too scarce to spend on a shell syntax error), and the
-build stamp that decides whether gpu_all.sh may reuse an extension instead of building it."""
+"""The shell scripts: the GPU-machine scripts in benchmarks/ (a device call is too scarce to spend on a shell syntax
+error), the emulation's sanitizer runner and CI's own; and the build stamp that decides whether gpu_all.sh may reuse
+an extension instead of building it."""
 from __future__ import annotations
 
 import shutil
@@ -10,7 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = sorted((ROOT / "benchmarks").glob("*.sh"))
+SCRIPTS = sorted(p for p in [*(ROOT / "benchmarks").glob("*.sh"), *(ROOT / "tests" / "emulated_cuda").glob("*.sh"),
+                              ROOT / ".ci" / "run"] if p.is_file())
 pytestmark = pytest.mark.skipif(not SCRIPTS or shutil.which("bash") is None, reason="needs the checkout and bash")
 
 
