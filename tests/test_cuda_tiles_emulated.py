@@ -4,7 +4,8 @@ on the CPU.
 tests/emulated_cuda/shim.h stands in for the few CUDA features they use (one block of real threads, a barrier for
 __syncthreads), so their halo and index logic and their per-pixel arithmetic are checked on every machine, against
 the CPU kernel, bitwise. So are the hole-list kernels of the term mode (PSEUDOSTEREO_CUDA_FILL=term,
-hole_lists.cuh; a warp ballot is a barrier of 32 threads there), with the term gather's per-pixel steps. The device itself (races between blocks, timing) is tested by the CUDA cases of
+hole_lists.cuh; a warp ballot is a barrier of 32 threads there), with the term gather's per-pixel steps, and
+the forward splat (splat.cuh), z-buffer atomics and the term mode's hole lists included. The device itself (races between blocks, timing) is tested by the CUDA cases of
 test_render.py on a GPU.
 """
 from __future__ import annotations
@@ -117,6 +118,30 @@ def test_emulated_term_forward_matches_cpu_kernel(harness, case):
     harness.fwd_lists(image, disp, out, rdisp, hole, fill_iters)
     assert_bitwise(out, ref[0], "rendered")
     assert_bitwise(rdisp, ref[1], "rendered_disparity")
+
+
+@pytest.mark.parametrize("keys", ["shared", "global"])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_splat_matches_cpu_kernel(harness, case, keys):
+    """splat.cuh's splat_rows_kernel (z-buffer atomics in shared or global keys; the term mode's hole lists from
+    warp ballots and a shared counter) against the CPU kernel with fill_iters 0, bitwise; its level map; and its
+    hole lists, which hold each row's hole columns in some order."""
+    shape, kind, baseline, _, dtype = CASES[case]
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, 0)
+    for lists in (False, True):
+        out, rdisp, hole, valid, level, hole_list, counts = harness.splat(image, disp, baseline, lists, keys == "global")
+        assert_bitwise(out, ref[0], "rendered")
+        assert_bitwise(rdisp, ref[1], "rendered_disparity")
+        assert torch.equal(hole, ref[2]) and torch.equal(valid, ref[3])
+        assert torch.equal(level, torch.where(ref[2], 255, 0).to(torch.uint8))
+        if lists:
+            W = shape[3]
+            rows = ref[2].reshape(-1, W)
+            assert counts.tolist() == rows.sum(1).tolist()
+            for r in range(rows.shape[0]):
+                got = hole_list[r * W:r * W + int(counts[r])].sort().values
+                assert torch.equal(got, rows[r].nonzero().flatten().int()), f"row {r}"
 
 
 @pytest.mark.parametrize("kind", ["planar", "nasty"])

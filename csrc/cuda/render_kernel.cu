@@ -1,7 +1,7 @@
 // CUDA kernels of pseudostereo::render and pseudostereo::render_backward.
 //
 // Forward:
-//   1. splat_rows_kernel: one block per image row. The row's z-buffer (W uint64 keys) lives in shared
+//   1. splat_rows_kernel (splat.cuh): one block per image row. The row's z-buffer (W uint64 keys) lives in shared
 //      memory (global scratch when W*8 bytes exceed the block's shared-memory limit); sources atomicMax
 //      their key into it, then the block resolves every target (gathers the winner's channels and
 //      disparity), writes hole/valid and the initial level map (0 landed, kUnfilled hole). No global atomics,
@@ -31,73 +31,12 @@
 #include "cuda/fill_tiles.cuh"
 #include "cuda/hole_lists.cuh"
 #include "cuda/launch.cuh"
+#include "cuda/splat.cuh"
 #include "render_checks.h"
 #include "render_common.h"
 
 namespace pseudostereo {
 namespace {
-
-template <typename img_t, typename disp_t>
-__global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
-                                  img_t* __restrict__ out, disp_t* __restrict__ rdisp, bool* __restrict__ hole,
-                                  bool* __restrict__ valid, uint8_t* __restrict__ level,
-                                  unsigned long long* __restrict__ gkeys, int* __restrict__ hole_list,
-                                  int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H, int64_t W,
-                                  float baseline, bool write_holes) {
-  extern __shared__ unsigned long long smem_keys[];
-  __shared__ int row_holes;  // hole_list: the entries of this row so far
-  const int64_t HW = H * W;
-  const int lane = threadIdx.x & 31;
-  for (int64_t r = blockIdx.x; r < rows; r += gridDim.x) {
-    unsigned long long* keys = gkeys ? gkeys + r * W : smem_keys;
-    const int64_t b = r / H, y = r - b * H;
-    const disp_t* drow = disp + r * W;
-    for (int64_t t = threadIdx.x; t < W; t += blockDim.x) keys[t] = 0ull;
-    if (threadIdx.x == 0) row_holes = 0;
-    __syncthreads();
-    for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
-      const float d = static_cast<float>(drow[x]);
-      const int64_t t = target_column(x, baseline, d, W);
-      if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d, x)));
-    }
-    __syncthreads();
-    const img_t* irow = image + b * C * HW + y * W;
-    img_t* orow = out + b * C * HW + y * W;
-    // blockDim.x is a multiple of 32, so every lane of a warp runs the same iterations (the ballot's full mask)
-    for (int64_t t0 = 0; t0 < W; t0 += blockDim.x) {
-      const int64_t t = t0 + threadIdx.x;
-      const unsigned long long key = t < W ? keys[t] : 1ull;
-      if (hole_list) {  // append the row's holes, in any order (the passes' results do not depend on it)
-        const unsigned ballot = __ballot_sync(0xffffffffu, key == 0ull);
-        int base = 0;
-        if (lane == 0 && ballot != 0u) base = atomicAdd(&row_holes, __popc(ballot));
-        base = __shfl_sync(0xffffffffu, base, 0);
-        if (key == 0ull) hole_list[r * W + base + __popc(ballot & ((1u << lane) - 1u))] = static_cast<int>(t);
-      }
-      if (t >= W) continue;
-      if (key == 0ull) {
-        hole[r * W + t] = true;
-        if (level) level[r * W + t] = kUnfilled;
-        if (!write_holes) continue;  // the bits fill writes every hole
-        rdisp[r * W + t] = disp_t(0);
-        for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = img_t(0);
-      } else {
-        const int64_t xs = key_source(key);
-        hole[r * W + t] = false;
-        if (level) level[r * W + t] = 0;
-        rdisp[r * W + t] = drow[xs];
-        for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = irow[c * HW + xs];
-      }
-    }
-    for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
-      const float d = static_cast<float>(drow[x]);
-      const int64_t t = target_column(x, baseline, d, W);
-      valid[r * W + x] = t >= 0 && keys[t] == static_cast<unsigned long long>(zkey(d, x));
-    }
-    __syncthreads();  // the next row reuses the shared keys (and row_holes, reset by thread 0 after this)
-    if (hole_list && threadIdx.x == 0) hole_count[r] = row_holes;
-  }
-}
 
 // fill_unfilled_at (hole_lists.cuh) at the flat index i over B*H*W.
 template <typename img_t, typename disp_t>

@@ -1,13 +1,15 @@
-// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh, fill_bits.cuh and hole_lists.cuh, so that their
-// kernels compile with g++ and run on the CPU: a kernel is called once per thread of one block (real std::threads),
-// __syncthreads is a std::barrier, a warp ballot a barrier of its 32 threads, and a launch covers the whole grid
-// through the kernels' own grid-stride loops (gridDim = 1).
+// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh, fill_bits.cuh, hole_lists.cuh and splat.cuh,
+// so that their kernels compile with g++ and run on the CPU: a kernel is called once per thread of one block (real
+// std::threads), __syncthreads is a std::barrier, a warp ballot or shuffle a barrier of its 32 threads, atomics are
+// std::atomic_ref, a block-scope __shared__ variable (PS_BLOCK_SHARED) is a function-local static, and a launch
+// covers the whole grid through the kernels' own grid-stride loops (gridDim = 1).
 // Used only by tests/test_cuda_tiles_emulated.py; it checks the tiles' index and halo logic and the
 // per-pixel arithmetic on machines without a GPU. Races between blocks, and timing, are the device's to test.
 #pragma once
 
 #include <atomic>
 #include <barrier>
+#include <cstddef>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -18,6 +20,7 @@
 #define __launch_bounds__(x)
 #define __shared__
 #define __align__(x)
+#define PS_BLOCK_SHARED static
 
 struct emu_dim3 {
   unsigned x = 0, y = 0, z = 0;
@@ -65,3 +68,29 @@ inline int __syncthreads_or(int v) {
   emu_barrier->arrive_and_wait();  // reset before the next call
   return r;
 }
+
+// lane srcLane's value of v, for every lane of the (full) warp
+inline int emu_shfl_slot[kEmuMaxWarps][32];
+inline int __shfl_sync(uint32_t mask, int v, int srcLane) {
+  if (mask != 0xffffffffu) {
+    std::fprintf(stderr, "__shfl_sync: only the full mask is emulated\n");
+    std::abort();
+  }
+  const unsigned w = threadIdx.x / 32, lane = threadIdx.x % 32;
+  std::barrier<>& bar = *emu_warp_barrier[w];
+  emu_shfl_slot[w][lane] = v;
+  bar.arrive_and_wait();
+  const int r = emu_shfl_slot[w][srcLane & 31];
+  bar.arrive_and_wait();  // every lane has read before the next shuffle writes
+  return r;
+}
+
+inline unsigned long long atomicMax(unsigned long long* p, unsigned long long v) {
+  std::atomic_ref<unsigned long long> a(*p);
+  unsigned long long old = a.load();
+  while (old < v && !a.compare_exchange_weak(old, v)) {
+  }
+  return old;
+}
+
+inline int atomicAdd(int* p, int v) { return std::atomic_ref<int>(*p).fetch_add(v); }

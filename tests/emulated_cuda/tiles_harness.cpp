@@ -1,6 +1,6 @@
-// The tile kernels of csrc/cuda/fill_tiles.cuh and fill_bits.cuh and the hole-list kernels of hole_lists.cuh (the
-// term mode), compiled for the host with shim.h and run as one block of kTileThreads (kBitsThreads, kThreads)
-// threads (tests/test_cuda_tiles_emulated.py).
+// The tile kernels of csrc/cuda/fill_tiles.cuh and fill_bits.cuh, the hole-list kernels of hole_lists.cuh (the
+// term mode) and the splat of splat.cuh, compiled for the host with shim.h and run as one block of kTileThreads
+// (kBitsThreads, kThreads) threads (tests/test_cuda_tiles_emulated.py).
 #include "shim.h"
 #include <torch/extension.h>
 #include <memory>
@@ -9,12 +9,14 @@
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
 #include "cuda/hole_lists.cuh"
+#include "cuda/splat.cuh"
 #include "render_checks.h"
 namespace pseudostereo {
 // the block's dynamic shared memory (the kernels declare it extern)
 alignas(16) unsigned char tile_smem[64 * 1024];    // fill_tiles.cuh
 alignas(16) unsigned char bits_smem[96 * 1024];    // fill_bits.cuh's fill kernels
 alignas(16) unsigned char gather_smem[48 * 1024];  // fill_bits.cuh's row gather
+alignas(16) unsigned long long smem_keys[4096];    // splat.cuh's row z-buffer (W <= 4096)
 }  // namespace pseudostereo
 using namespace pseudostereo;
 
@@ -237,6 +239,39 @@ std::vector<at::Tensor> bwd_term(at::Tensor grad, at::Tensor grad_d, at::Tensor 
   return {gimg, gdisp};
 }
 
+// splat_rows_kernel (splat.cuh) as render_kernel.cu launches it: min(kThreads, W rounded up to 32) threads, the
+// row's keys in shared memory or (global_keys, or W too large for smem_keys) in global scratch, with or without
+// the term mode's hole lists. Returns rendered, rendered_disparity, hole, valid, level, hole_list, hole_count;
+// the outputs start as NaN / 77 / true / -1, so an entry the kernel does not write shows.
+std::vector<at::Tensor> splat(at::Tensor image, at::Tensor disp, double baseline, bool lists, bool global_keys) {
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3), rows = B * H;
+  const auto flag = image.options().dtype(at::kBool);
+  at::Tensor out = at::full(image.sizes(), NAN, image.options());
+  at::Tensor rdisp = at::full(disp.sizes(), NAN, disp.options());
+  at::Tensor hole = at::ones({B, 1, H, W}, flag), valid = at::ones({B, 1, H, W}, flag);
+  at::Tensor level = at::full({B, 1, H, W}, 77, image.options().dtype(at::kByte));
+  at::Tensor hole_list = at::full({lists ? rows * W : 0}, -1, image.options().dtype(at::kInt));
+  at::Tensor hole_count = at::full({lists ? rows : 0}, -1, image.options().dtype(at::kInt));
+  const bool use_smem = !global_keys && W <= static_cast<int64_t>(sizeof(smem_keys) / sizeof(smem_keys[0]));
+  at::Tensor scratch = at::full({use_smem ? 0 : rows * W}, -1, image.options().dtype(at::kLong));
+  const int threads = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      run_block(threads, [&] {
+        splat_rows_kernel<img_t, disp_t>(
+            image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+            hole.data_ptr<bool>(), valid.data_ptr<bool>(), level.data_ptr<uint8_t>(),
+            use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()),
+            lists ? hole_list.data_ptr<int>() : nullptr, lists ? hole_count.data_ptr<int>() : nullptr, rows, C, H, W,
+            static_cast<float>(baseline), true);
+      });
+    });
+  });
+  return {out, rdisp, hole, valid, level, hole_list, hole_count};
+}
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fwd", &fwd);
   m.def("bwd", &bwd);
@@ -244,4 +279,5 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("levels", &levels);
   m.def("hole_lists", &hole_lists);
   m.def("fwd_lists", &fwd_lists);
+  m.def("splat", &splat);
 }
