@@ -9,7 +9,6 @@
 
 #include <atomic>
 #include <barrier>
-#include <cstddef>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
