@@ -158,7 +158,8 @@ def test_sigterm_to_the_process_group_stops_with_a_checkpoint(tmp_path):
 @pytest.mark.slow
 def test_torchrun_gloo_two_processes(tmp_path):
     """`torchrun --nproc_per_node 2 -m pseudostereo train ...` on CPU (gloo): the command issue 7 runs on GPUs."""
-    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", PSEUDOSTEREO_DIST_BACKEND="gloo")
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", PSEUDOSTEREO_DIST_BACKEND="gloo",
+               TMPDIR=str(tmp_path))  # torchrun leaves a torchelastic_* folder in the temp dir
     out = tmp_path / "ddp"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
            "-m", "pseudostereo", "train", "--out", str(out), *TINY, "--set", "eval.dataset=null"]
@@ -173,7 +174,8 @@ def test_torchrun_gloo_two_processes(tmp_path):
 def test_torchrun_sigterm_stops_every_rank_at_the_same_step(tmp_path):
     """SIGTERM to a 2-process gloo job: the ranks agree on the step to stop after (no rank waits in a collective
     for another that left), rank 0 saves it, and the job ends without hanging."""
-    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", PSEUDOSTEREO_DIST_BACKEND="gloo")
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", PSEUDOSTEREO_DIST_BACKEND="gloo",
+               TMPDIR=str(tmp_path))  # torchrun leaves a torchelastic_* folder in the temp dir
     out = tmp_path / "ddp"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
            "-m", "pseudostereo", "train", "--out", str(out), *TINY, "--steps", "100000",
