@@ -115,9 +115,11 @@ class StopSignals:
 
     def _handler(self, signum, frame) -> None:
         name = signal.Signals(signum).name
-        if self.received is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        self.received = self.received or name
+        if self.received is not None:
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            return  # e.g. torchrun forwarding the SIGTERM its process group already got
+        self.received = name
         print(f"\n{name}: stopping after this step with a checkpoint (Ctrl-C again aborts at once)",
               file=sys.stderr, flush=True)
 
@@ -560,19 +562,16 @@ def train(cfg: Config | None, out_dir: str | Path, resume: str | Path | None = N
         result.interrupted = stop.received
         if is_main and stop.received is not None:
             log.line(f"# {stop.received} at step {done} of {tc.steps}: stopped with a checkpoint")
-        log.close()
-        result.seconds = time.perf_counter() - t_start
-        return result
-
-    if result.steps == tc.steps and is_main:
-        result.checkpoint = checkpoint(tc.steps)
-    if world > 1:
-        dist.barrier()
-    if cfg.eval.dataset and is_main and (cfg.eval.before_after or cfg.eval.every):
-        result.eval_after = evaluate(model, cfg, device)
-        with open(out_dir / "eval.json", "w") as f:
-            json.dump({"before": result.eval_before, "after": result.eval_after, "versions": versions()}, f,
-                      indent=2, default=float)
+    else:
+        if result.steps == tc.steps and is_main:
+            result.checkpoint = checkpoint(tc.steps)
+        if world > 1:
+            dist.barrier()
+        if cfg.eval.dataset and is_main and (cfg.eval.before_after or cfg.eval.every):
+            result.eval_after = evaluate(model, cfg, device)
+            with open(out_dir / "eval.json", "w") as f:
+                json.dump({"before": result.eval_before, "after": result.eval_after, "versions": versions()}, f,
+                          indent=2, default=float)
     log.close()
     result.seconds = time.perf_counter() - t_start
     return result
