@@ -103,13 +103,19 @@ PS_HD uint8_t fill_level(const bool* hole, int64_t H, int64_t W, int64_t y, int6
 // landed); level_from_rows takes the minimum over the rows y - F .. y + F of max(|dy|, that distance), which is
 // the chessboard distance, and kUnfilled beyond F (the CPU kernel's levels are computed the same way, from its
 // row lists).
-PS_HD uint8_t row_distance(const bool* hole, int64_t W, int64_t y, int64_t x, int F) {
-  const bool* row = hole + y * W;
-  if (!row[x]) return 0;
+// row_distance_if takes the row as a predicate on its columns (the CUDA splat asks its z-buffer keys).
+template <typename IsHole>
+PS_HD uint8_t row_distance_if(const IsHole& is_hole, int64_t W, int64_t x, int F) {
+  if (!is_hole(x)) return 0;
   int d = F + 1;
   for (int r = F; r >= 1; --r)
-    if ((x - r >= 0 && !row[x - r]) || (x + r < W && !row[x + r])) d = r;
+    if ((x - r >= 0 && !is_hole(x - r)) || (x + r < W && !is_hole(x + r))) d = r;
   return static_cast<uint8_t>(d);
+}
+
+PS_HD uint8_t row_distance(const bool* hole, int64_t W, int64_t y, int64_t x, int F) {
+  const bool* row = hole + y * W;
+  return row_distance_if([row](int64_t i) { return row[i]; }, W, x, F);
 }
 
 PS_HD uint8_t level_from_rows(const uint8_t* hd, int64_t H, int64_t W, int64_t y, int64_t x, int F) {
@@ -134,6 +140,18 @@ PS_UNROLL
   for (int i = 0; i < 8; ++i) {
     const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
     if (yy >= 0 && yy < H && xx >= 0 && xx < W && level[yy * W + xx] == want) mask |= (1u << i);
+  }
+  return mask;
+}
+
+// Bit i set when neighbour i of (y, x) is inside the plane and landed (no hole): its level-0 neighbours, read
+// from the hole mask.
+PS_HD uint32_t neighbours_landed(const bool* hole, int64_t H, int64_t W, int64_t y, int64_t x) {
+  uint32_t mask = 0;
+PS_UNROLL
+  for (int i = 0; i < 8; ++i) {
+    const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
+    if (yy >= 0 && yy < H && xx >= 0 && xx < W && !hole[yy * W + xx]) mask |= (1u << i);
   }
   return mask;
 }

@@ -107,17 +107,30 @@ def test_emulated_kernels_match_cpu_kernel(harness, variant, case):
     assert_bitwise(gemu[1], gref[1], "grad_disparity")
 
 
+@pytest.mark.parametrize("keys", ["shared", "global"])
 @pytest.mark.parametrize("case", range(len(CASES)))
-def test_emulated_term_forward_matches_cpu_kernel(harness, case):
-    """The term mode's forward passes (hole_lists.cuh's fill_list_pass_kernel over the rows' hole lists), one
-    emulated launch per pass, bitwise against the CPU kernel."""
+def test_emulated_term_forward_matches_cpu_kernel(harness, case, keys):
+    """The whole term forward (splat.cuh's splat with its hole lists, then hole_lists.cuh's level kernel with
+    pass 1 and the passes 2..F over the lists), one emulated launch each, bitwise against the CPU kernel."""
     shape, kind, baseline, fill_iters, dtype = CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    out, rdisp, hole, _ = [t.clone() for t in torch.ops.pseudostereo.render(image, disp, baseline, 0)]
-    harness.fwd_lists(image, disp, out, rdisp, hole, fill_iters)
+    out, rdisp, hole, valid = harness.fwd_term(image, disp, baseline, fill_iters, keys == "global")
     assert_bitwise(out, ref[0], "rendered")
     assert_bitwise(rdisp, ref[1], "rendered_disparity")
+    assert torch.equal(hole, ref[2]) and torch.equal(valid, ref[3])
+
+
+def row_distances(hole, F):
+    """Each hole's distance to the nearest landed pixel of its row, F + 1 beyond F; 0 at landed pixels."""
+    landed = ~hole
+    d = torch.where(hole, F + 1, 0)
+    for r in range(F, 0, -1):
+        near = torch.zeros_like(hole)
+        near[..., r:] |= landed[..., :-r]
+        near[..., :-r] |= landed[..., r:]
+        d = torch.where(hole & near, r, d)
+    return d.to(torch.uint8)
 
 
 @pytest.mark.parametrize("keys", ["shared", "global"])
@@ -125,14 +138,23 @@ def test_emulated_term_forward_matches_cpu_kernel(harness, case):
 def test_emulated_splat_matches_cpu_kernel(harness, case, keys):
     """splat.cuh's splat_rows_kernel (z-buffer atomics in shared or global keys; the term mode's hole lists from
     warp ballots and a shared counter) against the CPU kernel with fill_iters 0, bitwise; its level map; and its
-    hole lists, which hold each row's hole columns in some order."""
-    shape, kind, baseline, _, dtype = CASES[case]
+    hole lists, which hold each row's hole columns in some order. With the lists and fill_iters > 0 (the term
+    mode), the holes start as their source pixels, as in the CPU kernel, and the row distances are written."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, 0)
     for lists in (False, True):
-        out, rdisp, hole, valid, level, hole_list, counts = harness.splat(image, disp, baseline, lists, keys == "global")
-        assert_bitwise(out, ref[0], "rendered")
-        assert_bitwise(rdisp, ref[1], "rendered_disparity")
+        out, rdisp, hole, valid, level, hole_list, counts, hd = harness.splat(
+            image, disp, baseline, lists, keys == "global", fill_iters)
+        want_out, want_rdisp = ref[0], ref[1]
+        if lists and fill_iters > 0:
+            want_out = torch.where(ref[2], image, ref[0])
+            want_rdisp = torch.where(ref[2], disp, ref[1])
+            assert torch.equal(hd, row_distances(ref[2], min(fill_iters, max(shape[2:]))))
+        else:
+            assert hd.numel() == 0
+        assert_bitwise(out, want_out, "rendered")
+        assert_bitwise(rdisp, want_rdisp, "rendered_disparity")
         assert torch.equal(hole, ref[2]) and torch.equal(valid, ref[3])
         assert torch.equal(level, torch.where(ref[2], 255, 0).to(torch.uint8))
         if lists:

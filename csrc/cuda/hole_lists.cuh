@@ -87,37 +87,46 @@ __device__ __forceinline__ void list_hole_levels(const uint8_t* __restrict__ hd,
   });
 }
 
-// Pass k at the unfilled pixel (x, y) of image b: the mean of its neighbours filled before pass k, or, in the
-// last pass, the source pixel when none is.
+// The term forward's fill (PSEUDOSTEREO_CUDA_FILL=term) over the splat's per-row hole lists, one warp per image
+// row, its lanes on the row's holes, so no pass reads the level map of landed pixels or divides flat indices. As in
+// the CPU kernel, the levels come first and each pass visits only its own level's holes: the splat starts every
+// hole as its source pixel (what it keeps when its level is beyond F) and writes the row distances hd; then
+// fill_list_levels_kernel gives each listed hole its level and fills the level-1 holes from their landed
+// neighbours (final since the splat; read through the hole mask, which nothing writes here), and
+// fill_list_pass_kernel (k = 2..F) fills the level-k holes from their level-(k-1) neighbours, final since pass
+// k - 1. No pass reads a byte or a value that the same pass writes.
 template <typename img_t, typename disp_t>
-__device__ __forceinline__ void fill_unfilled_at(const img_t* image, const disp_t* disp, img_t* out, disp_t* rdisp,
-                                                 uint8_t* level, int64_t b, int64_t y, int64_t x, int64_t C,
-                                                 int64_t H, int64_t W, int k, bool last) {
+__global__ void fill_list_levels_kernel(const bool* __restrict__ hole, const uint8_t* __restrict__ hd, img_t* out,
+                                        disp_t* rdisp, uint8_t* __restrict__ level,
+                                        const int* __restrict__ hole_list, const int* __restrict__ hole_count,
+                                        int64_t rows, int64_t C, int64_t H, int64_t W, int F) {
   const int64_t HW = H * W;
-  const int64_t p = y * W + x;
-  uint8_t* lev = level + b * HW;
-  const uint32_t m = neighbours_below(lev, H, W, y, x, k);
-  if (m != 0) {
+  for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
+    const int64_t p = y * W + x;
+    const uint8_t lv = level_from_rows(hd + b * HW, H, W, y, x, F);
+    level[b * HW + p] = lv;
+    if (lv != 1) return;
+    const uint32_t m = neighbours_landed(hole + b * HW, H, W, y, x);
     fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
     fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
-    level_store(lev + p, static_cast<uint8_t>(k));
-  } else if (last) {
-    copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
-    copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
-  }
+  });
 }
 
-// One fill pass over the splat's per-row hole lists (PSEUDOSTEREO_CUDA_FILL=term): one warp per image row, its
-// lanes on the row's holes, so a pass reads neither the level map of landed pixels nor divides flat indices.
-// A hole filled in an earlier pass stays in the list and is skipped by its level.
+// Pass k >= 2 of the term forward. A level-k pixel's neighbours have levels k - 1, k or above (chessboard
+// distances of neighbours differ by at most 1), so its neighbours of level k - 1 are those below k, the CPU
+// kernel's neighbours_below.
 template <typename img_t, typename disp_t>
-__global__ void fill_list_pass_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
-                                      img_t* out, disp_t* rdisp, uint8_t* level, const int* __restrict__ hole_list,
-                                      const int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H,
-                                      int64_t W, int k, bool last) {
+__global__ void fill_list_pass_kernel(img_t* out, disp_t* rdisp, const uint8_t* __restrict__ level,
+                                      const int* __restrict__ hole_list, const int* __restrict__ hole_count,
+                                      int64_t rows, int64_t C, int64_t H, int64_t W, int k) {
+  const int64_t HW = H * W;
   for_each_listed_hole(hole_list, hole_count, rows, H, W, [&](int64_t b, int64_t y, int64_t x) {
-    if (LevelLoad()(level + (b * H + y) * W + x) != kUnfilled) return;
-    fill_unfilled_at(image, disp, out, rdisp, level, b, y, x, C, H, W, k, last);
+    const uint8_t* lev = level + b * HW;
+    const int64_t p = y * W + x;
+    if (lev[p] != k) return;
+    const uint32_t m = neighbours_with_level(lev, H, W, y, x, static_cast<uint8_t>(k - 1));
+    fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
+    fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
   });
 }
 

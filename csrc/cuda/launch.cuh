@@ -25,10 +25,10 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //   tile:  all passes of a 32x32 tile in one block, in shared memory (fill_tiles.cuh), for fill_iters <= 8
 //          (larger fill_iters use the pixel kernels);
 //   group: one launch per pass, each thread scans 16 pixels (the first CUDA kernels);
-//   term:  the passes, forward and backward, on per-row hole lists, one warp per row; the backward passes in
-//          term form (render_common.h's fill_backward_term): a pass works only at its own level's pixels and
-//          each term is computed once; separable levels (2026-12-15/17; bitwise equal to the CPU kernel in the
-//          host emulation, not yet run on a GPU).
+//   term:  the passes, forward and backward, on per-row hole lists, one warp per row, with the levels computed
+//          first (separable), so each pass works only at its own level's pixels; the backward passes in term form
+//          (render_common.h's fill_backward_term), each term computed once (2026-12-15/17/18; bitwise equal to
+//          the CPU kernel in the host emulation, not yet run on a GPU).
 // On one H100 the pixel kernels have the fastest forward at every benchmark shape, and the pixel, group and tile
 // backwards are within 3 % at the training size; both versions of the bits kernels (H100, H200) were slower
 // than pixel except for the backward at 16x3x1024x2048, bound by instructions and barriers, not memory

@@ -11,8 +11,10 @@
 //      with a neighbour of level < k takes their mean and becomes level k. The level map is updated in place:
 //      a neighbour written in the same pass reads as kUnfilled or k, never < k, so the result does not depend
 //      on timing. The last pass copies the source into pixels that are still unfilled.
-//      With PSEUDOSTEREO_CUDA_FILL=term, the splat also lists each row's holes and fill_list_pass_kernel runs
-//      the same passes with one warp per row on those lists only.
+//      With PSEUDOSTEREO_CUDA_FILL=term, the fill works as the CPU kernel's, levels first (hole_lists.cuh): the
+//      splat also lists each row's holes, writes their row distances and starts them as their source pixels;
+//      fill_list_levels_kernel gives the listed holes their levels and fills level 1, and fill_list_pass_kernel
+//      fills level k = 2..F, one warp per row on the lists only.
 //      fill_bits_kernel (fill_bits.cuh): all passes of a tile on bit masks, only at fillable holes; the splat
 //      then leaves the holes unwritten, as this kernel writes each of them.
 //      fill_tiles_kernel (fill_tiles.cuh): all passes of a tile in shared memory, from the hole mask.
@@ -38,14 +40,24 @@
 namespace pseudostereo {
 namespace {
 
-// fill_unfilled_at (hole_lists.cuh) at the flat index i over B*H*W.
+// Pass k at the unfilled pixel with flat index i over B*H*W: the mean of its neighbours filled before pass k, or,
+// in the last pass, the source pixel when none is.
 template <typename img_t, typename disp_t>
 __device__ __forceinline__ void fill_unfilled_pixel(const img_t* image, const disp_t* disp, img_t* out,
                                                     disp_t* rdisp, uint8_t* level, int64_t i, int64_t C, int64_t H,
                                                     int64_t W, int k, bool last) {
   const int64_t HW = H * W;
   const int64_t b = i / HW, p = i - b * HW, y = p / W, x = p - y * W;
-  fill_unfilled_at(image, disp, out, rdisp, level, b, y, x, C, H, W, k, last);
+  uint8_t* lev = level + b * HW;
+  const uint32_t m = neighbours_below(lev, H, W, y, x, k);
+  if (m != 0) {
+    fill_mean<img_t, at::opmath_type<img_t>>(out + b * C * HW, C, HW, W, p, m);
+    fill_mean<disp_t, at::opmath_type<disp_t>>(rdisp + b * HW, 1, HW, W, p, m);
+    level_store(lev + p, static_cast<uint8_t>(k));
+  } else if (last) {
+    copy_pixel(out + b * C * HW, image + b * C * HW, C, HW, p);
+    copy_pixel(rdisp + b * HW, disp + b * HW, 1, HW, p);
+  }
 }
 
 // One fill pass. Each thread scans 16 consecutive level bytes with one 16-byte load (the level map is
@@ -126,7 +138,11 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   // term mode: the splat lists each row's holes (column indices, at most W per row) for the passes
   const bool lists = mode == FillMode::kTerm && F > 0;
   HoleLists hl;
-  if (lists) hl = empty_hole_lists(rows, W, image, "render");
+  at::Tensor hd;  // term mode: the holes' row distances, from the splat
+  if (lists) {
+    hl = empty_hole_lists(rows, W, image, "render");
+    hd = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
+  }
 
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "render_cuda_image", [&] {
     using img_t = scalar_t;
@@ -141,8 +157,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
           image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
           hole.data_ptr<bool>(), valid.data_ptr<bool>(), (tiles || bits) ? nullptr : level.data_ptr<uint8_t>(),
           use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()),
-          lists ? hl.list.data_ptr<int>() : nullptr, lists ? hl.count.data_ptr<int>() : nullptr, rows, C, H, W,
-          static_cast<float>(baseline), !bits);
+          lists ? hl.list.data_ptr<int>() : nullptr, lists ? hl.count.data_ptr<int>() : nullptr,
+          lists ? hd.data_ptr<uint8_t>() : nullptr, rows, C, H, W, static_cast<float>(baseline), !bits, F);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
       if (bits) {
         const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, F);
@@ -166,14 +182,22 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
         }
         return;
       }
+      if (lists) {  // term: the levels with pass 1, then passes 2..F
+        fill_list_levels_kernel<img_t, disp_t><<<blocks_for_rows(rows), kThreads, 0, stream>>>(
+            hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+            level.data_ptr<uint8_t>(), hl.list.data_ptr<int>(), hl.count.data_ptr<int>(), rows, C, H, W, F);
+        C10_CUDA_KERNEL_LAUNCH_CHECK();
+        for (int k = 2; k <= F; ++k) {
+          fill_list_pass_kernel<img_t, disp_t><<<blocks_for_rows(rows), kThreads, 0, stream>>>(
+              out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), hl.list.data_ptr<int>(),
+              hl.count.data_ptr<int>(), rows, C, H, W, k);
+          C10_CUDA_KERNEL_LAUNCH_CHECK();
+        }
+        return;
+      }
       const bool per_pixel = mode != FillMode::kGroup;  // tile and bits beyond their passes: per pixel
       for (int k = 1; k <= F; ++k) {
-        if (lists) {
-          fill_list_pass_kernel<img_t, disp_t><<<blocks_for_rows(rows), kThreads, 0, stream>>>(
-              image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
-              rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), hl.list.data_ptr<int>(), hl.count.data_ptr<int>(),
-              rows, C, H, W, k, k == F);
-        } else if (per_pixel) {
+        if (per_pixel) {
           fill_pixel_pass_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(
               image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(),
               rdisp.data_ptr<disp_t>(), level.data_ptr<uint8_t>(), N, C, H, W, k, k == F);

@@ -20,8 +20,8 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
                                   img_t* __restrict__ out, disp_t* __restrict__ rdisp, bool* __restrict__ hole,
                                   bool* __restrict__ valid, uint8_t* __restrict__ level,
                                   unsigned long long* __restrict__ gkeys, int* __restrict__ hole_list,
-                                  int* __restrict__ hole_count, int64_t rows, int64_t C, int64_t H, int64_t W,
-                                  float baseline, bool write_holes) {
+                                  int* __restrict__ hole_count, uint8_t* __restrict__ hd, int64_t rows, int64_t C,
+                                  int64_t H, int64_t W, float baseline, bool write_holes, int F) {
   extern __shared__ unsigned long long smem_keys[];
   PS_BLOCK_SHARED int row_holes;  // hole_list: the entries of this row so far
   const int64_t HW = H * W;
@@ -56,13 +56,20 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
       if (key == 0ull) {
         hole[r * W + t] = true;
         if (level) level[r * W + t] = kUnfilled;
+        if (hd) hd[r * W + t] = row_distance_if([keys](int64_t i) { return keys[i] == 0ull; }, W, t, F);
         if (!write_holes) continue;  // the bits fill writes every hole
-        rdisp[r * W + t] = disp_t(0);
-        for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = img_t(0);
+        if (hd) {  // term mode: the source pixel at its own place, what a hole keeps if no pass reaches it
+          rdisp[r * W + t] = drow[t];
+          for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = irow[c * HW + t];
+        } else {
+          rdisp[r * W + t] = disp_t(0);
+          for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = img_t(0);
+        }
       } else {
         const int64_t xs = key_source(key);
         hole[r * W + t] = false;
         if (level) level[r * W + t] = 0;
+        if (hd) hd[r * W + t] = 0;
         rdisp[r * W + t] = drow[xs];
         for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = irow[c * HW + xs];
       }

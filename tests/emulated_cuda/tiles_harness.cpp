@@ -170,30 +170,6 @@ std::vector<at::Tensor> hole_lists(at::Tensor hole, int64_t F) {
   return {L.hole_list, L.hole_count};
 }
 
-// The term mode's forward passes (fill_list_pass_kernel, one launch of kThreads threads a pass) over the lists of
-// `hole`; out and rdisp hold the splat (render with fill_iters=0) and are filled in place.
-void fwd_lists(at::Tensor image, at::Tensor disp, at::Tensor out, at::Tensor rdisp, at::Tensor hole,
-               int64_t fill_iters) {
-  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
-  const int F = effective_fill_iters(fill_iters, H, W);
-  Lists L = list_levels(hole, F);
-  // the splat's level map: 0 landed, kUnfilled at holes
-  L.level.copy_(at::where(hole, at::full({}, int(kUnfilled), L.level.options()), at::zeros({}, L.level.options())));
-  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
-    using img_t = scalar_t;
-    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
-      using disp_t = scalar_t;
-      for (int k = 1; k <= F; ++k)
-        run_block(kThreads, [&] {
-          fill_list_pass_kernel<img_t, disp_t>(image.data_ptr<img_t>(), disp.data_ptr<disp_t>(),
-                                               out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-                                               L.level.data_ptr<uint8_t>(), L.hole_list.data_ptr<int>(),
-                                               L.hole_count.data_ptr<int>(), B * H, C, H, W, k, k == F);
-        });
-    });
-  });
-}
-
 // The CUDA term backward: the hole lists and levels, the passes k = F .. 1 (fill_backward_term_list_kernel, one
 // launch of kThreads threads each), then the gather's per-pixel steps (render_common.h's
 // gather_backward_term_pixel) over every pixel. The terms start as NaN, so a read of one that no pass wrote
@@ -241,17 +217,28 @@ std::vector<at::Tensor> bwd_term(at::Tensor grad, at::Tensor grad_d, at::Tensor 
 
 // splat_rows_kernel (splat.cuh) as render_kernel.cu launches it: min(kThreads, W rounded up to 32) threads, the
 // row's keys in shared memory or (global_keys, or W too large for smem_keys) in global scratch, with or without
-// the term mode's hole lists. Returns rendered, rendered_disparity, hole, valid, level, hole_list, hole_count;
-// the outputs start as NaN / 77 / true / -1, so an entry the kernel does not write shows.
-std::vector<at::Tensor> splat(at::Tensor image, at::Tensor disp, double baseline, bool lists, bool global_keys) {
+// the term mode's hole lists (which, with fill_iters > 0, come with the row distances and the holes started as
+// their source pixels). Returns rendered, rendered_disparity, hole, valid, level, hole_list, hole_count, hd; the
+// outputs start as NaN / 77 / true / -1, so an entry the kernel does not write shows.
+struct Splat {
+  at::Tensor out, rdisp, hole, valid, level, hole_list, hole_count, hd;
+  int F;
+};
+Splat run_splat(const at::Tensor& image, const at::Tensor& disp, double baseline, bool lists, bool global_keys,
+                int64_t fill_iters) {
   const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3), rows = B * H;
   const auto flag = image.options().dtype(at::kBool);
-  at::Tensor out = at::full(image.sizes(), NAN, image.options());
-  at::Tensor rdisp = at::full(disp.sizes(), NAN, disp.options());
-  at::Tensor hole = at::ones({B, 1, H, W}, flag), valid = at::ones({B, 1, H, W}, flag);
-  at::Tensor level = at::full({B, 1, H, W}, 77, image.options().dtype(at::kByte));
-  at::Tensor hole_list = at::full({lists ? rows * W : 0}, -1, image.options().dtype(at::kInt));
-  at::Tensor hole_count = at::full({lists ? rows : 0}, -1, image.options().dtype(at::kInt));
+  Splat S;
+  S.F = effective_fill_iters(fill_iters, H, W);
+  const bool hd = lists && S.F > 0;
+  S.out = at::full(image.sizes(), NAN, image.options());
+  S.rdisp = at::full(disp.sizes(), NAN, disp.options());
+  S.hole = at::ones({B, 1, H, W}, flag);
+  S.valid = at::ones({B, 1, H, W}, flag);
+  S.level = at::full({B, 1, H, W}, 77, image.options().dtype(at::kByte));
+  S.hole_list = at::full({lists ? rows * W : 0}, -1, image.options().dtype(at::kInt));
+  S.hole_count = at::full({lists ? rows : 0}, -1, image.options().dtype(at::kInt));
+  S.hd = at::full({hd ? B : 0, 1, H, W}, 77, image.options().dtype(at::kByte));
   const bool use_smem = !global_keys && W <= static_cast<int64_t>(sizeof(smem_keys) / sizeof(smem_keys[0]));
   at::Tensor scratch = at::full({use_smem ? 0 : rows * W}, -1, image.options().dtype(at::kLong));
   const int threads = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
@@ -261,15 +248,51 @@ std::vector<at::Tensor> splat(at::Tensor image, at::Tensor disp, double baseline
       using disp_t = scalar_t;
       run_block(threads, [&] {
         splat_rows_kernel<img_t, disp_t>(
-            image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-            hole.data_ptr<bool>(), valid.data_ptr<bool>(), level.data_ptr<uint8_t>(),
+            image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), S.out.data_ptr<img_t>(), S.rdisp.data_ptr<disp_t>(),
+            S.hole.data_ptr<bool>(), S.valid.data_ptr<bool>(), S.level.data_ptr<uint8_t>(),
             use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()),
-            lists ? hole_list.data_ptr<int>() : nullptr, lists ? hole_count.data_ptr<int>() : nullptr, rows, C, H, W,
-            static_cast<float>(baseline), true);
+            lists ? S.hole_list.data_ptr<int>() : nullptr, lists ? S.hole_count.data_ptr<int>() : nullptr,
+            hd ? S.hd.data_ptr<uint8_t>() : nullptr, rows, C, H, W, static_cast<float>(baseline), true, S.F);
       });
     });
   });
-  return {out, rdisp, hole, valid, level, hole_list, hole_count};
+  return S;
+}
+
+std::vector<at::Tensor> splat(at::Tensor image, at::Tensor disp, double baseline, bool lists, bool global_keys,
+                              int64_t fill_iters) {
+  const Splat S = run_splat(image, disp, baseline, lists, global_keys, fill_iters);
+  return {S.out, S.rdisp, S.hole, S.valid, S.level, S.hole_list, S.hole_count, S.hd};
+}
+
+// The whole term forward as render_kernel.cu runs it: the splat with its hole lists, then
+// fill_list_levels_kernel and fill_list_pass_kernel (k = 2..F), one launch of kThreads threads each. Returns
+// rendered, rendered_disparity, hole, valid.
+std::vector<at::Tensor> fwd_term(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters,
+                                 bool global_keys) {
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3), rows = B * H;
+  Splat S = run_splat(image, disp, baseline, true, global_keys, fill_iters);
+  const int F = S.F;
+  if (F > 0)
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
+      using img_t = scalar_t;
+      AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+        using disp_t = scalar_t;
+        run_block(kThreads, [&] {
+          fill_list_levels_kernel<img_t, disp_t>(S.hole.data_ptr<bool>(), S.hd.data_ptr<uint8_t>(),
+                                                 S.out.data_ptr<img_t>(), S.rdisp.data_ptr<disp_t>(),
+                                                 S.level.data_ptr<uint8_t>(), S.hole_list.data_ptr<int>(),
+                                                 S.hole_count.data_ptr<int>(), rows, C, H, W, F);
+        });
+        for (int k = 2; k <= F; ++k)
+          run_block(kThreads, [&] {
+            fill_list_pass_kernel<img_t, disp_t>(S.out.data_ptr<img_t>(), S.rdisp.data_ptr<disp_t>(),
+                                                 S.level.data_ptr<uint8_t>(), S.hole_list.data_ptr<int>(),
+                                                 S.hole_count.data_ptr<int>(), rows, C, H, W, k);
+          });
+      });
+    });
+  return {S.out, S.rdisp, S.hole, S.valid};
 }
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
@@ -278,6 +301,6 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("bwd_term", &bwd_term);
   m.def("levels", &levels);
   m.def("hole_lists", &hole_lists);
-  m.def("fwd_lists", &fwd_lists);
+  m.def("fwd_term", &fwd_term);
   m.def("splat", &splat);
 }
