@@ -91,7 +91,7 @@ if [[ $PHASE == fill ]]; then
 fi
 if [[ $PHASE == ncu ]]; then
   # the render kernels of one forward and one backward, in the fill variant PSEUDOSTEREO_CUDA_FILL selects
-  step ncu 240 ncu --clock-control none --kernel-name-base function -k 'regex:splat_rows|fill_pass|fill_pixel_pass|fill_list_pass|row_list|level_list|level_kernel|fill_backward|gather_backward|fill_tiles|fill_bits|gather_rows' \
+  step ncu 240 ncu --clock-control none --kernel-name-base function -k 'regex:splat_rows|fill_pass|fill_pixel_pass|fill_list_pass|fill_list_levels|row_list|level_list|level_kernel|fill_backward|gather_backward|fill_tiles|fill_bits|gather_rows' \
     -c 16 --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
     --section SchedulerStats --section MemoryWorkloadAnalysis python benchmarks/profile_render.py --once
   grep -a -E "^  [a-z_]+.*\(|Duration|Compute \(SM\) Throughput|Memory Throughput|Achieved Occupancy|Warp Cycles Per Issued|Registers Per" \
