@@ -180,7 +180,8 @@ def main(argv=None):
     env = dict(torch=torch.__version__, cuda=torch.version.cuda, python=platform.python_version(),
                cpu=platform.processor() or platform.machine(), threads=args.threads, fill_iters=args.fill_iters,
                pseudostereo=pseudostereo.__version__,
-               cuda_fill=os.environ.get("PSEUDOSTEREO_CUDA_FILL") or "pixel")  # csrc/cuda/launch.cuh
+               cuda_fill=os.environ.get("PSEUDOSTEREO_CUDA_FILL") or "pixel",  # csrc/cuda/launch.cuh
+               cuda_band_rows=os.environ.get("PSEUDOSTEREO_CUDA_BAND_ROWS") or "auto")
     results = {"env": env, "devices": {}}
     for device in devices:
         names = args.shapes.split(",") if args.shapes else (["train", "kitti", "large"] if device == "cuda" else ["train", "kitti"])
@@ -191,7 +192,8 @@ def main(argv=None):
         for name in names:
             rows += bench_shape(device, SHAPES[name], args.fill_iters, 4 if device == "cuda" else 1, iters)
         print(f"\n## {device}: {card} | torch {env['torch']} | CUDA {env['cuda']} | fill_iters={args.fill_iters} | "
-              f"copy bandwidth {bw:.1f} GB/s (read+write)" + (f" | CUDA fill {env['cuda_fill']}" if device == "cuda" else ""))
+              f"copy bandwidth {bw:.1f} GB/s (read+write)" + (f" | CUDA fill {env['cuda_fill']}" if device == "cuda" else "")
+              + (f" (band rows {env['cuda_band_rows']})" if device == "cuda" and env["cuda_fill"] == "band" else ""))
         print(f"| {'shape':<16} | {'impl':<9} | {'forward':>12} | {'backward':>12} | {'fwd x ref':>9} | {'bwd x ref':>9} "
               f"| {'fwd GB/s':>8} | {'bwd GB/s':>8} | {'fwd eager':>12} | {'bwd eager':>12} |")
         print("|" + "|".join(["-" * 18, "-" * 11, "-" * 14, "-" * 14, "-" * 11, "-" * 11, "-" * 10, "-" * 10, "-" * 14, "-" * 14]) + "|")

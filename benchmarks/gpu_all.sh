@@ -67,20 +67,21 @@ if [[ $PHASE == render || $PHASE == all ]]; then
 fi
 if [[ $PHASE == fill ]]; then
   # the CUDA suite (includes the bitwise comparison of every variant with group), timings of the fill variants
-  # in BENCH_MODES (default: all five), kernel profiles under PROFILE_MODES (default: term pixel), then the
-  # sanitizers under each of SANITIZE_MODES (default: term bits)
+  # in BENCH_MODES (default: all six), kernel profiles under PROFILE_MODES (default: band term pixel), the
+  # sanitizers under each of SANITIZE_MODES (default: band term), then the band fill's timings with each number
+  # of rows in BAND_ROWS (default: none; PSEUDOSTEREO_CUDA_BAND_ROWS)
   step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
   grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
-  for mode in ${BENCH_MODES:-term pixel bits tile group}; do
+  for mode in ${BENCH_MODES:-band term pixel bits tile group}; do
     step bench_render_$mode 90 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/bench_render.py --device cuda \
       --json "$LOGS/bench_render_$mode.json"
     tail -7 "$LOGS/bench_render_$mode.txt"
   done
-  for mode in ${PROFILE_MODES:-term pixel}; do
+  for mode in ${PROFILE_MODES:-band term pixel}; do
     step profile_$mode 45 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/profile_render.py
     cat "$LOGS/profile_$mode.txt"
   done
-  for mode in ${SANITIZE_MODES:-term bits}; do
+  for mode in ${SANITIZE_MODES:-band term}; do
     step memcheck_$mode 80 env PSEUDOSTEREO_CUDA_FILL=$mode compute-sanitizer --tool memcheck --error-exitcode 3 \
       python benchmarks/sanitize_render.py
     tail -2 "$LOGS/memcheck_$mode.txt"
@@ -88,10 +89,15 @@ if [[ $PHASE == fill ]]; then
       python benchmarks/sanitize_render.py
     tail -2 "$LOGS/racecheck_$mode.txt"
   done
+  for rows in ${BAND_ROWS:-}; do
+    step bench_render_band_rows$rows 60 env PSEUDOSTEREO_CUDA_FILL=band PSEUDOSTEREO_CUDA_BAND_ROWS=$rows \
+      python benchmarks/bench_render.py --device cuda --json "$LOGS/bench_render_band_rows$rows.json"
+    tail -7 "$LOGS/bench_render_band_rows$rows.txt"
+  done
 fi
 if [[ $PHASE == ncu ]]; then
   # the render kernels of one forward and one backward, in the fill variant PSEUDOSTEREO_CUDA_FILL selects
-  step ncu 240 ncu --clock-control none --kernel-name-base function -k 'regex:splat_rows|fill_pass|fill_pixel_pass|fill_list_pass|fill_list_levels|row_list|level_list|level_kernel|fill_backward|gather_backward|fill_tiles|fill_bits|gather_rows' \
+  step ncu 240 ncu --clock-control none --kernel-name-base function -k 'regex:splat_rows|fill_pass|fill_pixel_pass|fill_list_pass|fill_list_levels|fill_band|row_list|level_list|level_kernel|fill_backward|gather_backward|fill_tiles|fill_bits|gather_rows' \
     -c 16 --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
     --section SchedulerStats --section MemoryWorkloadAnalysis python benchmarks/profile_render.py --once
   grep -a -E "^  [a-z_]+.*\(|Duration|Compute \(SM\) Throughput|Memory Throughput|Achieved Occupancy|Warp Cycles Per Issued|Registers Per" \

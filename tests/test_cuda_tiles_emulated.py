@@ -121,6 +121,23 @@ def test_emulated_term_forward_matches_cpu_kernel(harness, case, keys):
     assert torch.equal(hole, ref[2]) and torch.equal(valid, ref[3])
 
 
+@pytest.mark.parametrize("rows", [0, 1, 3, 8])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_band_forward_matches_cpu_kernel(harness, case, rows):
+    """The band forward (splat.cuh's term splat, then fill_band.cuh's one launch for every pass, each band
+    filling its halo rows' holes again in its own scratch) bitwise against the CPU kernel, with bands of 1, 3 and
+    8 own rows and band_launch's choice (0), so halos cross the image's edges and other bands' rows."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
+    if not 1 <= fill_iters <= 8:
+        pytest.skip("the band fill serves fill_iters 1 to 8")
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    out, rdisp, hole, valid = harness.fwd_band(image, disp, baseline, fill_iters, case % 2 == 1, rows)
+    assert_bitwise(out, ref[0], "rendered")
+    assert_bitwise(rdisp, ref[1], "rendered_disparity")
+    assert torch.equal(hole, ref[2]) and torch.equal(valid, ref[3])
+
+
 def row_distances(hole, F):
     """Each hole's distance to the nearest landed pixel of its row, F + 1 beyond F; 0 at landed pixels."""
     landed = ~hole

@@ -450,13 +450,28 @@ CUDA_FILL_CASES = [  # (shape, kind, baseline, fill_iters, dtype)
 
 
 @pytest.mark.cuda
-@pytest.mark.parametrize("mode", ["pixel", "bits", "tile", "term"])
+@pytest.mark.parametrize("mode", ["pixel", "bits", "tile", "term", "band"])
 @pytest.mark.parametrize("case", range(len(CUDA_FILL_CASES)))
 def test_cuda_fill_modes_are_bitwise_group(case, mode, monkeypatch):
     """Every PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) computes exactly what the first per-pass
     kernels (group) compute: forward outputs and backward gradients are bitwise equal."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
+    assert_fill_mode_is_bitwise_group(case, mode, monkeypatch)
+
+
+@pytest.mark.cuda
+@pytest.mark.parametrize("rows", ["1", "3", "16"])
+@pytest.mark.parametrize("case", [0, 3, 6, 7, 12, 13])
+def test_cuda_band_rows_are_bitwise_group(case, rows, monkeypatch):
+    """The band fill with bands of 1, 3 and 16 own rows (PSEUDOSTEREO_CUDA_BAND_ROWS) equals group bitwise."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_BAND_ROWS", rows)
+    assert_fill_mode_is_bitwise_group(case, "band", monkeypatch)
+
+
+def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
     shape, kind, baseline, fill_iters, dtype = CUDA_FILL_CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, device="cuda", dtype=dtype)
     gen = torch.Generator().manual_seed(case)
@@ -480,5 +495,10 @@ def test_cuda_fill_mode_unknown_is_an_error(monkeypatch):
         pytest.skip("no CUDA device")
     image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "tiles")
-    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile, group or term"):
+    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile, group, term or band"):
         kernel(image, disp, 1.0, 4)
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "band")
+    for rows in ("0", "257", "8x"):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_BAND_ROWS", rows)
+        with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_BAND_ROWS must be an integer from 1 to 256"):
+            kernel(image, disp, 1.0, 4)

@@ -28,12 +28,17 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //   term:  the passes, forward and backward, on per-row hole lists, one warp per row, with the levels computed
 //          first (separable), so each pass works only at its own level's pixels; the backward passes in term form
 //          (render_common.h's fill_backward_term), each term computed once (2026-12-15/17/18; bitwise equal to
-//          the CPU kernel in the host emulation, not yet run on a GPU).
+//          the CPU kernel in the host emulation, not yet run on a GPU);
+//   band:  the term splat and backward, and all forward passes in one launch after the splat, a block per band of
+//          rows that fills its halo rows' holes again in scratch of its own (fill_band.cuh), for fill_iters <= 8
+//          (larger fill_iters use the term passes); PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default:
+//          band_launch's choice) (2026-12-18; bitwise equal to the CPU kernel in the host emulation, not yet run
+//          on a GPU).
 // On one H100 the pixel kernels have the fastest forward at every benchmark shape, and the pixel, group and tile
 // backwards are within 3 % at the training size; both versions of the bits kernels (H100, H200) were slower
 // than pixel except for the backward at 16x3x1024x2048, bound by instructions and barriers, not memory
 // (docs/benchmarks.md). Read at every call, so tests can switch it.
-enum class FillMode { kGroup, kPixel, kTile, kBits, kTerm };
+enum class FillMode { kGroup, kPixel, kTile, kBits, kTerm, kBand };
 
 inline FillMode cuda_fill_mode() {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
@@ -42,7 +47,20 @@ inline FillMode cuda_fill_mode() {
   if (std::strcmp(v, "group") == 0) return FillMode::kGroup;
   if (std::strcmp(v, "bits") == 0) return FillMode::kBits;
   if (std::strcmp(v, "term") == 0) return FillMode::kTerm;
-  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile, group or term, got '", v, "'");
+  if (std::strcmp(v, "band") == 0) return FillMode::kBand;
+  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile, group, term or band, got '", v, "'");
+}
+
+// PSEUDOSTEREO_CUDA_BAND_ROWS: the own rows of one band of the band fill, 1 to 256; unset or empty for
+// band_launch's choice. Read at every call, like the mode.
+inline int64_t cuda_band_rows() {
+  const char* v = std::getenv("PSEUDOSTEREO_CUDA_BAND_ROWS");
+  if (v == nullptr || *v == '\0') return 0;
+  char* end = nullptr;
+  const long r = std::strtol(v, &end, 10);
+  TORCH_CHECK(*end == '\0' && r >= 1 && r <= 256,
+              "PSEUDOSTEREO_CUDA_BAND_ROWS must be an integer from 1 to 256, got '", v, "'");
+  return r;
 }
 
 }  // namespace pseudostereo

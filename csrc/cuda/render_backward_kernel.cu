@@ -5,7 +5,7 @@
 //   2. fill_backward_kernel (k = F..1): transposed hole filling into an fp32/fp64 scratch buffer, at each
 //      level-(k-1) pixel from its level-k neighbours (counting each neighbour's own neighbours again).
 //   3. gather_backward_kernel: each winning source pixel gathers the gradient of its target.
-// With PSEUDOSTEREO_CUDA_FILL=term (launch.cuh), row_list_kernel lists each row's holes and level_list_kernel
+// With PSEUDOSTEREO_CUDA_FILL=term or band (launch.cuh), row_list_kernel lists each row's holes and level_list_kernel
 // computes their levels in two separable steps, and 2 and 3 are in term form: fill_backward_term_list_kernel lets
 // each level-k pixel store its own term once (render_common.h's fill_backward_term), walking the hole lists, and
 // gather_backward_term_kernel sums a target's extra gradient from the terms of its level-1 neighbours; no flags.
@@ -152,7 +152,7 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const bool tiles = (mode == FillMode::kTile && F <= kTileMaxFill) || (mode == FillMode::kBits && F <= kBitsMaxFill);
   const bool bits = mode == FillMode::kBits;  // with tiles: the bits kernel, not the tile kernel, before the gather
   const bool early_exit = mode != FillMode::kGroup;  // tile mode beyond kTileMaxFill passes: per pixel
-  const bool term = mode == FillMode::kTerm;           // the per-pixel passes in term form
+  const bool term = mode == FillMode::kTerm || mode == FillMode::kBand;  // the per-pixel passes in term form
   at::Tensor level, eflag, flags;
   HoleLists hl;  // term mode
   if (tiles) {

@@ -6,7 +6,7 @@
 //      their key into it, then the block resolves every target (gathers the winner's channels and
 //      disparity), writes hole/valid and the initial level map (0 landed, kUnfilled hole). No global atomics,
 //      no memset.
-//   2. the hole filling, one of three variants (PSEUDOSTEREO_CUDA_FILL, launch.cuh; bitwise the same):
+//   2. the hole filling, one of six variants (PSEUDOSTEREO_CUDA_FILL, launch.cuh; bitwise the same):
 //      fill_pixel_pass_kernel (default) or fill_pass_kernel, one launch per pass k = 1..F: an unfilled pixel
 //      with a neighbour of level < k takes their mean and becomes level k. The level map is updated in place:
 //      a neighbour written in the same pass reads as kUnfilled or k, never < k, so the result does not depend
@@ -15,6 +15,8 @@
 //      splat also lists each row's holes, writes their row distances and starts them as their source pixels;
 //      fill_list_levels_kernel gives the listed holes their levels and fills level 1, and fill_list_pass_kernel
 //      fills level k = 2..F, one warp per row on the lists only.
+//      With PSEUDOSTEREO_CUDA_FILL=band, the same splat, then fill_band_kernel (fill_band.cuh) does every pass in
+//      one launch, a block per band of rows, its halo rows' holes filled again in scratch of its own.
 //      fill_bits_kernel (fill_bits.cuh): all passes of a tile on bit masks, only at fillable holes; the splat
 //      then leaves the holes unwritten, as this kernel writes each of them.
 //      fill_tiles_kernel (fill_tiles.cuh): all passes of a tile in shared memory, from the hole mask.
@@ -29,6 +31,7 @@
 
 #include <tuple>
 
+#include "cuda/fill_band.cuh"
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
 #include "cuda/hole_lists.cuh"
@@ -120,8 +123,6 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   const FillMode mode = cuda_fill_mode();
   const bool tiles = mode == FillMode::kTile && F <= kTileMaxFill;  // the tiles read the hole mask, no level map
   const bool bits = mode == FillMode::kBits && F >= 1 && F <= kBitsMaxFill;  // so do the bits kernels
-  at::Tensor level;
-  if (!tiles && !bits) level = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
 
   // Row z-buffer in shared memory when it fits the block's opt-in limit, else in global scratch.
@@ -135,10 +136,26 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   const int64_t rows = B * H;
   const int threads = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
   const int64_t grid_rows = std::min<int64_t>(rows, int64_t(1) << 20);
-  // term mode: the splat lists each row's holes (column indices, at most W per row) for the passes
-  const bool lists = mode == FillMode::kTerm && F > 0;
+  // term and band modes: the splat lists each row's holes (column indices, at most W per row) for the passes
+  const bool lists = (mode == FillMode::kTerm || mode == FillMode::kBand) && F > 0;
+  // band mode: every pass in one launch, when F and the band's level map fit (else the term passes)
+  BandLaunch band;
+  bool use_band = false;
+  if (mode == FillMode::kBand && F >= 1 && F <= kBandMaxFill) {
+    int sms = 0;
+    C10_CUDA_CHECK(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, image.get_device()));
+    band = band_launch(B, H, W, F, sms, cuda_band_rows());
+    use_band = band.smem <= static_cast<size_t>(smem_optin);
+  }
+  at::Tensor band_img, band_disp;  // the bands' halo values
+  if (use_band) {
+    band_img = at::empty({band.bands * band.halo_rows * C * W}, image.options());
+    band_disp = at::empty({band.bands * band.halo_rows * W}, disparity.options());
+  }
+  at::Tensor level;  // the per-pass kernels' level map (the tile, bits and band kernels keep theirs in the block)
+  if (!tiles && !bits && !use_band) level = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
   HoleLists hl;
-  at::Tensor hd;  // term mode: the holes' row distances, from the splat
+  at::Tensor hd;  // term and band modes: the holes' row distances, from the splat
   if (lists) {
     hl = empty_hole_lists(rows, W, image, "render");
     hd = at::empty({B, 1, H, W}, image.options().dtype(at::kByte));
@@ -155,7 +172,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
                                             static_cast<int>(smem)));
       kernel<<<grid_rows, threads, smem, stream>>>(
           image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-          hole.data_ptr<bool>(), valid.data_ptr<bool>(), (tiles || bits) ? nullptr : level.data_ptr<uint8_t>(),
+          hole.data_ptr<bool>(), valid.data_ptr<bool>(),
+          (tiles || bits || use_band) ? nullptr : level.data_ptr<uint8_t>(),
           use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()),
           lists ? hl.list.data_ptr<int>() : nullptr, lists ? hl.count.data_ptr<int>() : nullptr,
           lists ? hd.data_ptr<uint8_t>() : nullptr, rows, C, H, W, static_cast<float>(baseline), !bits, F);
@@ -180,6 +198,18 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
               hole.data_ptr<bool>(), B, C, H, W, F, L.planes_per_chunk, L.slot);
           C10_CUDA_KERNEL_LAUNCH_CHECK();
         }
+        return;
+      }
+      if (use_band) {
+        auto fill = fill_band_kernel<img_t, disp_t>;
+        if (band.smem > 48 * 1024)
+          C10_CUDA_CHECK(cudaFuncSetAttribute(fill, cudaFuncAttributeMaxDynamicSharedMemorySize,
+                                              static_cast<int>(band.smem)));
+        fill<<<blocks_for(band.bands, 1), kBandThreads, band.smem, stream>>>(
+            hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+            band_img.data_ptr<img_t>(), band_disp.data_ptr<disp_t>(), hl.list.data_ptr<int>(),
+            hl.count.data_ptr<int>(), B, C, H, W, F, band.R, band.bands_per_image);
+        C10_CUDA_KERNEL_LAUNCH_CHECK();
         return;
       }
       if (lists) {  // term: the levels with pass 1, then passes 2..F

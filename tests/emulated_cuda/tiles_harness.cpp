@@ -6,6 +6,7 @@
 #include <memory>
 #include <thread>
 #include <vector>
+#include "cuda/fill_band.cuh"
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
 #include "cuda/hole_lists.cuh"
@@ -17,6 +18,7 @@ alignas(16) unsigned char tile_smem[64 * 1024];    // fill_tiles.cuh
 alignas(16) unsigned char bits_smem[96 * 1024];    // fill_bits.cuh's fill kernels
 alignas(16) unsigned char gather_smem[48 * 1024];  // fill_bits.cuh's row gather
 alignas(16) unsigned long long smem_keys[4096];    // splat.cuh's row z-buffer (W <= 4096)
+alignas(16) unsigned char band_levels[64 * 1024];  // fill_band.cuh's level map
 }  // namespace pseudostereo
 using namespace pseudostereo;
 
@@ -295,6 +297,35 @@ std::vector<at::Tensor> fwd_term(at::Tensor image, at::Tensor disp, double basel
   return {S.out, S.rdisp, S.hole, S.valid};
 }
 
+// The band forward as render_kernel.cu runs it: the term splat, then fill_band_kernel with `rows` own rows per
+// band (band_launch's choice for 132 SMs when 0), one launch of kBandThreads threads. The halo scratch starts as
+// NaN, so a read of an entry that no pass wrote shows in the result. Returns rendered, rendered_disparity, hole,
+// valid.
+std::vector<at::Tensor> fwd_band(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters,
+                                 bool global_keys, int64_t rows) {
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  Splat S = run_splat(image, disp, baseline, true, global_keys, fill_iters);
+  const int F = S.F;
+  TORCH_CHECK(F >= 1 && F <= kBandMaxFill, "fwd_band: fill_iters ", F, " is outside the band fill's range");
+  const BandLaunch L = band_launch(B, H, W, F, 132, rows);
+  TORCH_CHECK(L.smem <= sizeof(band_levels), "the band needs ", L.smem, " bytes of shared memory");
+  at::Tensor simg = at::full({L.bands * L.halo_rows * C * W}, NAN, image.options());
+  at::Tensor sdisp = at::full({L.bands * L.halo_rows * W}, NAN, disp.options());
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      run_block(kBandThreads, [&] {
+        fill_band_kernel<img_t, disp_t>(S.hole.data_ptr<bool>(), S.hd.data_ptr<uint8_t>(), S.out.data_ptr<img_t>(),
+                                        S.rdisp.data_ptr<disp_t>(), simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(),
+                                        S.hole_list.data_ptr<int>(), S.hole_count.data_ptr<int>(), B, C, H, W, F, L.R,
+                                        L.bands_per_image);
+      });
+    });
+  });
+  return {S.out, S.rdisp, S.hole, S.valid};
+}
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fwd", &fwd);
   m.def("bwd", &bwd);
@@ -302,5 +333,6 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("levels", &levels);
   m.def("hole_lists", &hole_lists);
   m.def("fwd_term", &fwd_term);
+  m.def("fwd_band", &fwd_band);
   m.def("splat", &splat);
 }
