@@ -138,6 +138,26 @@ def test_emulated_band_forward_matches_cpu_kernel(harness, case, rows):
     assert torch.equal(hole, ref[2]) and torch.equal(valid, ref[3])
 
 
+@pytest.mark.parametrize("rows", [0, 1, 3, 8])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_band_backward_matches_cpu_kernel(harness, case, rows):
+    """The band backward (the row lists, then fill_band.cuh's one launch for the term passes and the gather, each
+    band computing its halo rows' terms again in its own scratch) bitwise against the CPU kernel's backward, with
+    bands of 1, 3 and 8 own rows and band_launch's choice (0)."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
+    if not 1 <= fill_iters <= 8:
+        pytest.skip("the band fill serves fill_iters 1 to 8")
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    gen = torch.Generator().manual_seed(case)
+    g = torch.rand(image.shape, generator=gen).to(dtype)
+    gd = torch.rand(disp.shape, generator=gen).to(dtype)
+    gref = torch.ops.pseudostereo.render_backward(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
+    gemu = harness.bwd_band(g, gd, disp, ref[2], ref[3], baseline, fill_iters, rows)
+    assert_bitwise(gemu[0], gref[0], "grad_image")
+    assert_bitwise(gemu[1], gref[1], "grad_disparity")
+
+
 def row_distances(hole, F):
     """Each hole's distance to the nearest landed pixel of its row, F + 1 beyond F; 0 at landed pixels."""
     landed = ~hole

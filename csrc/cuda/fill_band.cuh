@@ -36,8 +36,8 @@ namespace pseudostereo {
 constexpr int kBandMaxFill = 8;
 constexpr int kBandThreads = 256;
 
-// Geometry of one launch: R own rows per band, halo_rows = 2 (F - 1) scratch rows per band, ext_rows = R +
-// halo_rows the most rows of one band's level map, smem its bytes.
+// Geometry of one launch: R own rows per band, halo_rows scratch rows per band (forward 2 (F - 1), backward 2F),
+// ext_rows the most rows of one band's level map (forward R + 2 (F - 1), backward R + 2F + 2), smem its bytes.
 struct BandLaunch {
   int64_t R = 0, bands_per_image = 0, bands = 0, halo_rows = 0, ext_rows = 0;
   size_t smem = 0;
@@ -46,15 +46,15 @@ struct BandLaunch {
 // rows: PSEUDOSTEREO_CUDA_BAND_ROWS when set (> 0), else 8, halved (down to 2) while the launch would have fewer
 // than two bands per SM: at the training size the work per band is a few hundred holes, so more blocks, each with
 // more halo, finish sooner than fewer (a guess to be timed: docs/benchmarks.md).
-inline BandLaunch band_launch(int64_t B, int64_t H, int64_t W, int F, int64_t sms, int64_t rows) {
+inline BandLaunch band_launch(int64_t B, int64_t H, int64_t W, int F, int64_t sms, int64_t rows, bool backward) {
   BandLaunch L;
   L.R = rows > 0 ? rows : 8;
   if (rows <= 0)
     while (L.R > 2 && B * ((H + L.R - 1) / L.R) < 2 * sms) L.R /= 2;
   L.bands_per_image = (H + L.R - 1) / L.R;
   L.bands = B * L.bands_per_image;
-  L.halo_rows = 2 * (F - 1);
-  L.ext_rows = L.R + L.halo_rows;
+  L.halo_rows = backward ? 2 * F : 2 * (F - 1);
+  L.ext_rows = backward ? L.R + 2 * F + 2 : L.R + L.halo_rows;
   L.smem = static_cast<size_t>((L.ext_rows * W + 15) / 16 * 16);
   return L;
 }
@@ -72,16 +72,23 @@ PS_HD uint32_t band_neighbours_with_level(const uint8_t* lev, int64_t e0, int64_
   return mask;
 }
 
+// neighbour_sum with the rows read through row(yy): the sum in acc_t, in neighbour order, of the neighbours of
+// (y, x) selected by `mask`.
+template <typename acc_t, typename Row>
+PS_HD acc_t band_sum(const Row& row, int64_t y, int64_t x, uint32_t mask) {
+  acc_t s = acc_t(0);
+  PS_UNROLL
+  for (int i = 0; i < 8; ++i)
+    if ((mask >> i) & 1u) s += static_cast<acc_t>(row(y + nb_dy(i))[x + nb_dx(i)]);
+  return s;
+}
+
 // fill_mean's arithmetic with the neighbours read through row(yy) (a pointer to row yy of the plane) and the
 // result stored at *dst: the sum in acc_t in neighbour order, over the count, in scalar_t.
 template <typename scalar_t, typename acc_t, typename Row>
 PS_HD void band_mean(const Row& row, int64_t y, int64_t x, uint32_t mask, scalar_t* dst) {
   const acc_t n = static_cast<acc_t>(popcount8(mask));
-  acc_t s = acc_t(0);
-  PS_UNROLL
-  for (int i = 0; i < 8; ++i)
-    if ((mask >> i) & 1u) s += static_cast<acc_t>(row(y + nb_dy(i))[x + nb_dx(i)]);
-  *dst = static_cast<scalar_t>(s / n);
+  *dst = static_cast<scalar_t>(band_sum<acc_t>(row, y, x, mask) / n);
 }
 
 // simg: [bands, halo_rows, C, W] and sdisp: [bands, halo_rows, W], the halo values of each band (halo row h < F - 1
@@ -160,6 +167,123 @@ fill_band_kernel(const bool* __restrict__ hole, const uint8_t* __restrict__ hd, 
         band_mean<disp_t, disp_acc>(disp_row, y, x, m, disp_row(y) + x);
       });
     }
+    __syncthreads();  // the next band rewrites the level map
+  }
+}
+
+// The band backward (PSEUDOSTEREO_CUDA_FILL=band): the term backward's passes (render_common.h's
+// fill_backward_term, k = F..1) and its gather (gather_backward_term_pixel) in one launch after row_list_kernel,
+// a block per band of R rows. A source pixel of the band gathers its target's gradient and the terms of the
+// target's level-1 neighbours, up to one row outside the band; a level-k term sums the level-(k+1) terms around
+// it, one row further out. So the block computes the terms of the holes up to F rows outside (a hole e rows out
+// only if its level is at least e), those of its own rows into `term` and `term_d` (which only this block
+// writes), those of the halo rows into its scratch, and keeps the levels of one row more on each side (a term
+// counts its level-(k-1) neighbours). Between the passes and before the gather, a block barrier.
+// sterm: [bands, 2F, C, W], sterm_d: [bands, 2F, W] (halo row h < F is row y0 - 1 - h, h >= F is row y1 + h - F).
+template <typename img_t, typename disp_t>
+__global__ void __launch_bounds__(kBandThreads)
+fill_band_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                          const disp_t* __restrict__ disp, const bool* __restrict__ valid,
+                          const uint8_t* __restrict__ hd, const int* __restrict__ hole_list,
+                          const int* __restrict__ hole_count, at::opmath_type<img_t>* term,
+                          at::opmath_type<disp_t>* term_d, at::opmath_type<img_t>* sterm,
+                          at::opmath_type<disp_t>* sterm_d, img_t* __restrict__ gimg, disp_t* __restrict__ gdisp,
+                          int64_t B, int64_t C, int64_t H, int64_t W, int F, int64_t R, int64_t bands_per_image,
+                          float baseline) {
+  using img_acc = at::opmath_type<img_t>;
+  using disp_acc = at::opmath_type<disp_t>;
+  extern __shared__ __align__(16) uint8_t band_levels[];
+  const int64_t HW = H * W, HR = 2 * F;
+  const int warps = blockDim.x / 32, warp = threadIdx.x / 32, lane = threadIdx.x & 31;
+  for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
+    const int64_t b = g / bands_per_image, y0 = (g - b * bands_per_image) * R;
+    const int64_t y1 = y0 + R < H ? y0 + R : H;
+    // the level map's rows [l0, l1): the term rows [y0 - F, y1 + F) and one more on each side
+    const int64_t l0 = y0 - (F + 1) > 0 ? y0 - (F + 1) : 0, l1 = y1 + (F + 1) < H ? y1 + (F + 1) : H;
+    const int64_t ext = l1 - l0;
+    auto dist = [&](int64_t y) -> int64_t { return y < y0 ? y0 - y : (y >= y1 ? y - y1 + 1 : 0); };
+    auto halo = [&](int64_t y) -> int64_t { return y < y0 ? y0 - 1 - y : F + (y - y1); };
+    auto img_terms = [&](int64_t c) {
+      return [&, c](int64_t y) -> img_acc* {
+        return dist(y) == 0 ? term + (b * C + c) * HW + y * W : sterm + ((g * HR + halo(y)) * C + c) * W;
+      };
+    };
+    auto disp_terms = [&](int64_t y) -> disp_acc* {
+      return dist(y) == 0 ? term_d + b * HW + y * W : sterm_d + (g * HR + halo(y)) * W;
+    };
+    const uint8_t* lev = band_levels;
+    auto level_at = [&](int64_t y, int64_t x) -> uint8_t { return lev[(y - l0) * W + x]; };
+    // calls body(y, x) at the listed holes of the rows [l0, l1) at most `reach` rows outside the band
+    auto for_each_hole = [&](int64_t reach, auto body) {
+      for (int64_t y = l0 + warp; y < l1; y += warps) {
+        if (dist(y) > reach) continue;
+        const int64_t r = b * H + y;
+        const int n = hole_count[r];
+        for (int j = lane; j < n; j += 32) body(y, static_cast<int64_t>(hole_list[r * W + j]));
+      }
+    };
+
+    {
+      uint4* v = reinterpret_cast<uint4*>(band_levels);
+      const int64_t n16 = ext * W / 16;
+      for (int64_t i = threadIdx.x; i < n16; i += blockDim.x) v[i] = uint4{0u, 0u, 0u, 0u};
+      for (int64_t i = n16 * 16 + threadIdx.x; i < ext * W; i += blockDim.x) band_levels[i] = 0;
+    }
+    __syncthreads();
+    for_each_hole(F + 1, [&](int64_t y, int64_t x) {
+      band_levels[(y - l0) * W + x] = level_from_rows(hd + b * HW, H, W, y, x, F);
+    });
+
+    // passes k = F..1: a level-k hole at most k rows out stores its term, (its gradient + the level-(k+1) terms
+    // around it) / its number of level-(k-1) neighbours, as fill_backward_term
+    for (int k = F; k >= 1; --k) {
+      __syncthreads();
+      for_each_hole(k, [&](int64_t y, int64_t x) {
+        if (level_at(y, x) != k) return;
+        const uint32_t below = band_neighbours_with_level(lev, l0, l1, W, y, x, static_cast<uint8_t>(k - 1));
+        const uint32_t above =
+            k < F ? band_neighbours_with_level(lev, l0, l1, W, y, x, static_cast<uint8_t>(k + 1)) : 0u;
+        const int64_t p = y * W + x;
+        {
+          const img_acc w = img_acc(1) / static_cast<img_acc>(popcount8(below));
+          for (int64_t c = 0; c < C; ++c) {
+            const auto rows = img_terms(c);
+            img_acc v = static_cast<img_acc>(grad[(b * C + c) * HW + p]);
+            if (above != 0u) v += band_sum<img_acc>(rows, y, x, above);
+            rows(y)[x] = v * w;
+          }
+        }
+        const disp_acc w = disp_acc(1) / static_cast<disp_acc>(popcount8(below));
+        disp_acc v = static_cast<disp_acc>(grad_d[b * HW + p]);
+        if (above != 0u) v += band_sum<disp_acc>(disp_terms, y, x, above);
+        disp_terms(y)[x] = v * w;
+      });
+    }
+    __syncthreads();
+
+    // the gather over the band's own source pixels, as gather_backward_term_pixel
+    for (int64_t y = y0; y < y1; ++y)
+      for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
+        const int64_t p = y * W + x;
+        const int64_t t = valid[b * HW + p] ? target_column(x, baseline, static_cast<float>(disp[b * HW + p]), W) : -1;
+        const int64_t q = y * W + t;
+        const bool won = t >= 0;
+        const bool fallback = level_at(y, x) == kUnfilled;
+        const uint32_t m = won ? band_neighbours_with_level(lev, l0, l1, W, y, t, 1) : 0u;
+        const bool ext_grad = m != 0u;
+        for (int64_t c = 0; c < C; ++c) {
+          const img_t* gc = grad + (b * C + c) * HW;
+          const img_acc gq = won ? static_cast<img_acc>(gc[q]) : img_acc(0);
+          const img_acc eq = ext_grad ? band_sum<img_acc>(img_terms(c), y, t, m) : img_acc(0);
+          const img_acc gp = fallback ? static_cast<img_acc>(gc[p]) : img_acc(0);
+          gimg[(b * C + c) * HW + p] = static_cast<img_t>(gather_sum(won, gq, ext_grad, eq, fallback, gp));
+        }
+        const disp_t* gdb = grad_d + b * HW;
+        const disp_acc gq = won ? static_cast<disp_acc>(gdb[q]) : disp_acc(0);
+        const disp_acc eq = ext_grad ? band_sum<disp_acc>(disp_terms, y, t, m) : disp_acc(0);
+        const disp_acc gp = fallback ? static_cast<disp_acc>(gdb[p]) : disp_acc(0);
+        gdisp[b * HW + p] = static_cast<disp_t>(gather_sum(won, gq, ext_grad, eq, fallback, gp));
+      }
     __syncthreads();  // the next band rewrites the level map
   }
 }

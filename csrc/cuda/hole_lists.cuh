@@ -71,7 +71,7 @@ __device__ __forceinline__ void list_row_holes(const bool* __restrict__ hole, ui
       n += __popc(ballot);
       if (x < W) {
         hd[r * W + x] = h ? row_distance(hrow, W, 0, x, F) : uint8_t(0);
-        if (!h) level[r * W + x] = 0;
+        if (!h && level != nullptr) level[r * W + x] = 0;  // the band backward keeps its levels in the block
       }
     }
     if (lane == 0) hole_count[r] = n;

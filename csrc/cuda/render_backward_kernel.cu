@@ -9,6 +9,8 @@
 // computes their levels in two separable steps, and 2 and 3 are in term form: fill_backward_term_list_kernel lets
 // each level-k pixel store its own term once (render_common.h's fill_backward_term), walking the hole lists, and
 // gather_backward_term_kernel sums a target's extra gradient from the terms of its level-1 neighbours; no flags.
+// With band, row_list_kernel and then fill_band_backward_kernel (fill_band.cuh): the term passes and the gather in
+// one launch, a block per band of rows.
 // With PSEUDOSTEREO_CUDA_FILL=tile (launch.cuh), fill_backward_tiles_kernel replaces 1-2 and gather_rows_kernel
 // replaces 3 (fill_tiles.cuh); with bits, fill_bits_backward_kernel replaces 1-2 and gather_rows_smem_kernel 3
 // (fill_bits.cuh; gather_rows_kernel where one plane of a row does not fit 48 KB). The results are bitwise the
@@ -23,6 +25,7 @@
 
 #include <tuple>
 
+#include "cuda/fill_band.cuh"
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
 #include "cuda/hole_lists.cuh"
@@ -153,23 +156,36 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const bool bits = mode == FillMode::kBits;  // with tiles: the bits kernel, not the tile kernel, before the gather
   const bool early_exit = mode != FillMode::kGroup;  // tile mode beyond kTileMaxFill passes: per pixel
   const bool term = mode == FillMode::kTerm || mode == FillMode::kBand;  // the per-pixel passes in term form
-  at::Tensor level, eflag, flags;
-  HoleLists hl;  // term mode
+  // band mode: the term passes and the gather in one launch after the row lists, when F and the band's level
+  // map fit (else the term kernels)
+  BandLaunch band;
+  bool use_band = false;
+  if (mode == FillMode::kBand && F >= 1 && F <= kBandMaxFill) {
+    int sms = 0, smem_optin = 0;
+    C10_CUDA_CHECK(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, grad.get_device()));
+    C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, grad.get_device()));
+    band = band_launch(B, H, W, F, sms, cuda_band_rows(), true);
+    use_band = band.smem <= static_cast<size_t>(smem_optin);
+  }
+  at::Tensor level, eflag, flags, hd;
+  HoleLists hl;  // term and band modes
   if (tiles) {
     if (F > 0) flags = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
   } else {
-    level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+    if (!use_band) level = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
     if (term) {  // separable levels over per-row hole lists; the term form has no flags
       hl = empty_hole_lists(B * H, W, hole, "render_backward");
-      const at::Tensor hd = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
+      hd = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
       row_list_kernel<<<blocks_for_rows(B * H), kThreads, 0, stream>>>(
-          hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hl.list.data_ptr<int>(),
-          hl.count.data_ptr<int>(), B * H, W, F);
+          hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), use_band ? nullptr : level.data_ptr<uint8_t>(),
+          hl.list.data_ptr<int>(), hl.count.data_ptr<int>(), B * H, W, F);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
-      level_list_kernel<<<blocks_for_rows(B * H), kThreads, 0, stream>>>(
-          hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hl.list.data_ptr<int>(), hl.count.data_ptr<int>(),
-          B * H, H, W, F);
-      C10_CUDA_KERNEL_LAUNCH_CHECK();
+      if (!use_band) {
+        level_list_kernel<<<blocks_for_rows(B * H), kThreads, 0, stream>>>(
+            hd.data_ptr<uint8_t>(), level.data_ptr<uint8_t>(), hl.list.data_ptr<int>(), hl.count.data_ptr<int>(),
+            B * H, H, W, F);
+        C10_CUDA_KERNEL_LAUNCH_CHECK();
+      }
     } else {
       eflag = at::empty({B, 1, H, W}, hole.options().dtype(at::kByte));
       level_kernel<<<blocks_for(N), kThreads, 0, stream>>>(hole.data_ptr<bool>(), level.data_ptr<uint8_t>(),
@@ -233,6 +249,21 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
                 grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, disparity.data_ptr<disp_t>(),
                 valid.data_ptr<bool>(), F > 0 ? flags.data_ptr<uint8_t>() : nullptr, gimg.data_ptr<img_t>(),
                 gdisp.data_ptr<disp_t>(), rows, C, H, W, static_cast<float>(baseline));
+            C10_CUDA_KERNEL_LAUNCH_CHECK();
+            return;
+          }
+          if (use_band) {
+            const at::Tensor st = at::empty({band.bands * band.halo_rows * C * W}, e_img.options());
+            const at::Tensor st_d = at::empty({band.bands * band.halo_rows * W}, e_disp.options());
+            auto fill = fill_band_backward_kernel<img_t, disp_t>;
+            if (band.smem > 48 * 1024)
+              C10_CUDA_CHECK(cudaFuncSetAttribute(fill, cudaFuncAttributeMaxDynamicSharedMemorySize,
+                                                  static_cast<int>(band.smem)));
+            fill<<<blocks_for(band.bands, 1), kBandThreads, band.smem, stream>>>(
+                grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), disparity.data_ptr<disp_t>(),
+                valid.data_ptr<bool>(), hd.data_ptr<uint8_t>(), hl.list.data_ptr<int>(), hl.count.data_ptr<int>(),
+                e_p, ed_p, st.data_ptr<img_acc>(), st_d.data_ptr<disp_acc>(), gimg.data_ptr<img_t>(),
+                gdisp.data_ptr<disp_t>(), B, C, H, W, F, band.R, band.bands_per_image, static_cast<float>(baseline));
             C10_CUDA_KERNEL_LAUNCH_CHECK();
             return;
           }

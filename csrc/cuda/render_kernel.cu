@@ -144,7 +144,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   if (mode == FillMode::kBand && F >= 1 && F <= kBandMaxFill) {
     int sms = 0;
     C10_CUDA_CHECK(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, image.get_device()));
-    band = band_launch(B, H, W, F, sms, cuda_band_rows());
+    band = band_launch(B, H, W, F, sms, cuda_band_rows(), false);
     use_band = band.smem <= static_cast<size_t>(smem_optin);
   }
   at::Tensor band_img, band_disp;  // the bands' halo values

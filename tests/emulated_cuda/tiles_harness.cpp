@@ -307,7 +307,7 @@ std::vector<at::Tensor> fwd_band(at::Tensor image, at::Tensor disp, double basel
   Splat S = run_splat(image, disp, baseline, true, global_keys, fill_iters);
   const int F = S.F;
   TORCH_CHECK(F >= 1 && F <= kBandMaxFill, "fwd_band: fill_iters ", F, " is outside the band fill's range");
-  const BandLaunch L = band_launch(B, H, W, F, 132, rows);
+  const BandLaunch L = band_launch(B, H, W, F, 132, rows, false);
   TORCH_CHECK(L.smem <= sizeof(band_levels), "the band needs ", L.smem, " bytes of shared memory");
   at::Tensor simg = at::full({L.bands * L.halo_rows * C * W}, NAN, image.options());
   at::Tensor sdisp = at::full({L.bands * L.halo_rows * W}, NAN, disp.options());
@@ -326,6 +326,46 @@ std::vector<at::Tensor> fwd_band(at::Tensor image, at::Tensor disp, double basel
   return {S.out, S.rdisp, S.hole, S.valid};
 }
 
+// The band backward as render_backward_kernel.cu runs it: list_row_holes (row_list_kernel, without the level
+// map), then fill_band_backward_kernel with `rows` own rows per band (band_launch's choice for 132 SMs when 0).
+// The terms and the halo scratch start as NaN, so a read of an entry no pass wrote shows. Returns (grad_image,
+// grad_disparity).
+std::vector<at::Tensor> bwd_band(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole,
+                                 at::Tensor valid, double baseline, int64_t fill_iters, int64_t rows) {
+  const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
+  const int F = effective_fill_iters(fill_iters, H, W);
+  TORCH_CHECK(F >= 1 && F <= kBandMaxFill, "bwd_band: fill_iters ", F, " is outside the band fill's range");
+  const BandLaunch L = band_launch(B, H, W, F, 132, rows, true);
+  TORCH_CHECK(L.smem <= sizeof(band_levels), "the band needs ", L.smem, " bytes of shared memory");
+  at::Tensor gimg = at::full(grad.sizes(), NAN, grad.options()), gdisp = at::full(grad_d.sizes(), NAN, grad_d.options());
+  at::Tensor hd = at::full({B, 1, H, W}, 77, hole.options().dtype(at::kByte));
+  at::Tensor hole_list = at::full({B * H * W}, -1, hole.options().dtype(at::kInt));
+  at::Tensor hole_count = at::full({B * H}, -1, hole.options().dtype(at::kInt));
+  run_block(kThreads, [&] {
+    list_row_holes(hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), nullptr, hole_list.data_ptr<int>(),
+                   hole_count.data_ptr<int>(), B * H, W, F);
+  });
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    using ia = at::opmath_type<img_t>;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      using da = at::opmath_type<disp_t>;
+      at::Tensor e = nan_scratch<ia>(grad), ed = nan_scratch<da>(grad_d);
+      at::Tensor st = at::full({L.bands * L.halo_rows * C * W}, NAN, e.options());
+      at::Tensor st_d = at::full({L.bands * L.halo_rows * W}, NAN, ed.options());
+      run_block(kBandThreads, [&] {
+        fill_band_backward_kernel<img_t, disp_t>(
+            grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), disp.data_ptr<disp_t>(), valid.data_ptr<bool>(),
+            hd.data_ptr<uint8_t>(), hole_list.data_ptr<int>(), hole_count.data_ptr<int>(), e.data_ptr<ia>(),
+            ed.data_ptr<da>(), st.data_ptr<ia>(), st_d.data_ptr<da>(), gimg.data_ptr<img_t>(),
+            gdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R, L.bands_per_image, static_cast<float>(baseline));
+      });
+    });
+  });
+  return {gimg, gdisp};
+}
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fwd", &fwd);
   m.def("bwd", &bwd);
@@ -334,5 +374,6 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("hole_lists", &hole_lists);
   m.def("fwd_term", &fwd_term);
   m.def("fwd_band", &fwd_band);
+  m.def("bwd_band", &bwd_band);
   m.def("splat", &splat);
 }
