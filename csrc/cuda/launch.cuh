@@ -29,11 +29,11 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //          first (separable), so each pass works only at its own level's pixels; the backward passes in term form
 //          (render_common.h's fill_backward_term), each term computed once (2026-12-15/17/18; bitwise equal to
 //          the CPU kernel in the host emulation, not yet run on a GPU);
-//   band:  the term splat and backward, and all forward passes in one launch after the splat, a block per band of
-//          rows that fills its halo rows' holes again in scratch of its own (fill_band.cuh), for fill_iters <= 8
-//          (larger fill_iters use the term passes); PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default:
-//          band_launch's choice) (2026-12-18; bitwise equal to the CPU kernel in the host emulation, not yet run
-//          on a GPU).
+//   band:  the term splat and row lists, then one launch for all forward passes and one for all backward passes
+//          with the gather, a block per band of rows that redoes its halo rows' holes in scratch of its own
+//          (fill_band.cuh), for fill_iters <= 8 (larger fill_iters use the term passes);
+//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: band_launch's choice) (2026-12-18; bitwise
+//          equal to the CPU kernel in the host emulation, not yet run on a GPU).
 // On one H100 the pixel kernels have the fastest forward at every benchmark shape, and the pixel, group and tile
 // backwards are within 3 % at the training size; both versions of the bits kernels (H100, H200) were slower
 // than pixel except for the backward at 16x3x1024x2048, bound by instructions and barriers, not memory
