@@ -10,6 +10,8 @@
 #   OUT=dir bash benchmarks/gpu_all.sh models   # the model and training steps only (builds if needed)
 #   OUT=dir bash benchmarks/gpu_all.sh fill     # the PSEUDOSTEREO_CUDA_FILL variants (csrc/cuda/launch.cuh) in
 #                                                #   one call: CUDA tests, timings, sanitizers
+#   OUT=dir bash benchmarks/gpu_all.sh band     # the band fill in a short call: its CUDA tests, its and pixel's
+#                                                #   timings, its profile, term's timings, sanitizers under band
 #   OUT=dir bash benchmarks/gpu_all.sh ncu      # Nsight Compute counters of every render kernel (one fwd + bwd)
 #   OUT=dir bash benchmarks/gpu_all.sh psmnet   # PSMNet fp32 peak memory: lean regression, dense, checkpointed
 # The build (about 90 s) is skipped when the machine already holds one of these very sources, or when the call
@@ -94,6 +96,28 @@ if [[ $PHASE == fill ]]; then
       python benchmarks/bench_render.py --device cuda --json "$LOGS/bench_render_band_rows$rows.json"
     tail -7 "$LOGS/bench_render_band_rows$rows.txt"
   done
+fi
+if [[ $PHASE == band ]]; then
+  # the band fill in a short call: its CUDA tests, then its timings beside pixel's, its kernel profile, term's
+  # timings, and the sanitizers under band
+  step pytest_band 90 python -m pytest tests/test_render.py -q -p no:cacheprovider -k "cuda and (band or unknown)" --tb=short
+  grep -a -E "FAILED|ERROR" "$LOGS/pytest_band.txt" | head -12; tail -1 "$LOGS/pytest_band.txt"
+  for mode in band pixel; do
+    step bench_render_$mode 60 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/bench_render.py --device cuda \
+      --json "$LOGS/bench_render_$mode.json"
+    tail -7 "$LOGS/bench_render_$mode.txt"
+  done
+  step profile_band 40 env PSEUDOSTEREO_CUDA_FILL=band python benchmarks/profile_render.py
+  cat "$LOGS/profile_band.txt"
+  step bench_render_term 60 env PSEUDOSTEREO_CUDA_FILL=term python benchmarks/bench_render.py --device cuda \
+    --json "$LOGS/bench_render_term.json"
+  tail -7 "$LOGS/bench_render_term.txt"
+  step memcheck_band 80 env PSEUDOSTEREO_CUDA_FILL=band compute-sanitizer --tool memcheck --error-exitcode 3 \
+    python benchmarks/sanitize_render.py
+  tail -2 "$LOGS/memcheck_band.txt"
+  step racecheck_band 70 env PSEUDOSTEREO_CUDA_FILL=band compute-sanitizer --tool racecheck --error-exitcode 3 \
+    python benchmarks/sanitize_render.py
+  tail -2 "$LOGS/racecheck_band.txt"
 fi
 if [[ $PHASE == ncu ]]; then
   # the render kernels of one forward and one backward, in the fill variant PSEUDOSTEREO_CUDA_FILL selects
