@@ -115,7 +115,12 @@ def test_emulated_term_forward_matches_cpu_kernel(harness, case, keys):
     shape, kind, baseline, fill_iters, dtype = CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    out, rdisp, hole, valid = harness.fwd_term(image, disp, baseline, fill_iters, keys == "global")
+    assert_forward_bitwise(harness.fwd_term(image, disp, baseline, fill_iters, keys == "global"), ref)
+
+
+def assert_forward_bitwise(got, ref):
+    """The four outputs of an emulated forward equal the CPU kernel's `ref`, bitwise."""
+    out, rdisp, hole, valid = got
     assert_bitwise(out, ref[0], "rendered")
     assert_bitwise(rdisp, ref[1], "rendered_disparity")
     assert torch.equal(hole, ref[2]) and torch.equal(valid, ref[3])
@@ -126,16 +131,14 @@ def test_emulated_term_forward_matches_cpu_kernel(harness, case, keys):
 def test_emulated_band_forward_matches_cpu_kernel(harness, case, rows):
     """The band forward (splat.cuh's term splat, then fill_band.cuh's one launch for every pass, each band
     filling its halo rows' holes again in its own scratch) bitwise against the CPU kernel, with bands of 1, 3 and
-    8 own rows and band_launch's choice (0), so halos cross the image's edges and other bands' rows."""
+    8 own rows and band_launch's choice (0), so halos cross the image's edges and other bands' rows; the row
+    z-buffers in shared memory for even cases, in global memory for odd ones."""
     shape, kind, baseline, fill_iters, dtype = CASES[case]
     if not 1 <= fill_iters <= 8:
         pytest.skip("the band fill serves fill_iters 1 to 8")
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    out, rdisp, hole, valid = harness.fwd_band(image, disp, baseline, fill_iters, case % 2 == 1, rows)
-    assert_bitwise(out, ref[0], "rendered")
-    assert_bitwise(rdisp, ref[1], "rendered_disparity")
-    assert torch.equal(hole, ref[2]) and torch.equal(valid, ref[3])
+    assert_forward_bitwise(harness.fwd_band(image, disp, baseline, fill_iters, case % 2 == 1, rows), ref)
 
 
 @pytest.mark.parametrize("rows", [0, 1, 3, 8])
@@ -144,18 +147,25 @@ def test_emulated_band_backward_matches_cpu_kernel(harness, case, rows):
     """The band backward (the row lists, then fill_band.cuh's one launch for the term passes and the gather, each
     band computing its halo rows' terms again in its own scratch) bitwise against the CPU kernel's backward, with
     bands of 1, 3 and 8 own rows and band_launch's choice (0)."""
-    shape, kind, baseline, fill_iters, dtype = CASES[case]
-    if not 1 <= fill_iters <= 8:
+    if not 1 <= CASES[case][3] <= 8:
         pytest.skip("the band fill serves fill_iters 1 to 8")
+    args, gref = backward_case(case)
+    gemu = harness.bwd_band(*args, rows)
+    assert_bitwise(gemu[0], gref[0], "grad_image")
+    assert_bitwise(gemu[1], gref[1], "grad_disparity")
+
+
+def backward_case(case):
+    """The arguments of render_backward for CASES[case] (random output gradients, the CPU kernel's masks) and the
+    CPU kernel's gradients."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
     gen = torch.Generator().manual_seed(case)
     g = torch.rand(image.shape, generator=gen).to(dtype)
     gd = torch.rand(disp.shape, generator=gen).to(dtype)
-    gref = torch.ops.pseudostereo.render_backward(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
-    gemu = harness.bwd_band(g, gd, disp, ref[2], ref[3], baseline, fill_iters, rows)
-    assert_bitwise(gemu[0], gref[0], "grad_image")
-    assert_bitwise(gemu[1], gref[1], "grad_disparity")
+    args = (g, gd, disp, ref[2], ref[3], baseline, fill_iters)
+    return args, torch.ops.pseudostereo.render_backward(*args)
 
 
 def row_distances(hole, F):
@@ -223,14 +233,8 @@ def test_emulated_hole_lists_are_each_rows_holes(harness, kind):
 def test_emulated_term_backward_matches_cpu_kernel(harness, case):
     """The CUDA term backward (hole_lists.cuh's list and pass kernels, then the gather's per-pixel steps, in its
     kernels' order) on the host, bitwise against the CPU kernel's backward."""
-    shape, kind, baseline, fill_iters, dtype = CASES[case]
-    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
-    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    gen = torch.Generator().manual_seed(case)
-    g = torch.rand(image.shape, generator=gen).to(dtype)
-    gd = torch.rand(disp.shape, generator=gen).to(dtype)
-    gref = torch.ops.pseudostereo.render_backward(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
-    gemu = harness.bwd_term(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
+    args, gref = backward_case(case)
+    gemu = harness.bwd_term(*args)
     assert_bitwise(gemu[0], gref[0], "grad_image")
     assert_bitwise(gemu[1], gref[1], "grad_disparity")
 

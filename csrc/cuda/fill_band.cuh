@@ -91,6 +91,56 @@ PS_HD void band_mean(const Row& row, int64_t y, int64_t x, uint32_t mask, scalar
   *dst = static_cast<scalar_t>(band_sum<acc_t>(row, y, x, mask) / n);
 }
 
+// Band g of a launch: image b, own rows [y0, y1), level-map rows [l0, l1) (`reach` rows beyond the band on each
+// side, within the image) and `side` scratch rows on each side (halo row h < side is row y0 - 1 - h, h >= side
+// is row y1 + h - side).
+struct Band {
+  int64_t b, y0, y1, l0, l1, side;
+  PS_HD Band(int64_t g, int64_t bands_per_image, int64_t R, int64_t H, int64_t reach, int64_t side_rows) {
+    b = g / bands_per_image;
+    y0 = (g - b * bands_per_image) * R;
+    y1 = y0 + R < H ? y0 + R : H;
+    l0 = y0 - reach > 0 ? y0 - reach : 0;
+    l1 = y1 + reach < H ? y1 + reach : H;
+    side = side_rows;
+  }
+  // how many rows outside the band row y lies (0 inside)
+  PS_HD int64_t dist(int64_t y) const { return y < y0 ? y0 - y : (y >= y1 ? y - y1 + 1 : 0); }
+  PS_HD int64_t halo(int64_t y) const { return y < y0 ? y0 - 1 - y : side + (y - y1); }
+};
+
+// Calls body(y, x) at the listed holes of the band's level-map rows at most `reach` rows outside the band, a warp
+// per row, its lanes on the row's holes.
+template <typename Body>
+__device__ __forceinline__ void for_each_band_hole(const Band& band, int64_t reach, const int* __restrict__ hole_list,
+                                                   const int* __restrict__ hole_count, int64_t H, int64_t W,
+                                                   Body body) {
+  const int warps = blockDim.x / 32, warp = threadIdx.x / 32, lane = threadIdx.x & 31;
+  for (int64_t y = band.l0 + warp; y < band.l1; y += warps) {
+    if (band.dist(y) > reach) continue;
+    const int64_t r = band.b * H + y;
+    const int n = hole_count[r];
+    for (int j = lane; j < n; j += 32) body(y, static_cast<int64_t>(hole_list[r * W + j]));
+  }
+}
+
+// The band's level map in shared memory (row y at lev + (y - l0) * W): 0 (landed) everywhere, then each listed
+// hole's level from the row distances hd (render_common.h's level_from_rows). Ends with a block barrier.
+__device__ __forceinline__ void band_level_map(uint8_t* lev, const Band& band, const uint8_t* __restrict__ hd,
+                                               const int* __restrict__ hole_list, const int* __restrict__ hole_count,
+                                               int64_t H, int64_t W, int F) {
+  const int64_t n = (band.l1 - band.l0) * W, n16 = n / 16;
+  uint4* v = reinterpret_cast<uint4*>(lev);  // the dynamic shared memory is 16-byte aligned
+  for (int64_t i = threadIdx.x; i < n16; i += blockDim.x) v[i] = uint4{0u, 0u, 0u, 0u};
+  for (int64_t i = n16 * 16 + threadIdx.x; i < n; i += blockDim.x) lev[i] = 0;
+  __syncthreads();
+  const uint8_t* hdb = hd + band.b * H * W;
+  for_each_band_hole(band, band.l1 - band.l0, hole_list, hole_count, H, W, [&](int64_t y, int64_t x) {
+    lev[(y - band.l0) * W + x] = level_from_rows(hdb, H, W, y, x, F);
+  });
+  __syncthreads();
+}
+
 // simg: [bands, halo_rows, C, W] and sdisp: [bands, halo_rows, W], the halo values of each band (halo row h < F - 1
 // is row y0 - 1 - h, h >= F - 1 is row y1 + h - (F - 1)); only the entries of filled holes are written and read.
 template <typename img_t, typename disp_t>
@@ -102,49 +152,22 @@ fill_band_kernel(const bool* __restrict__ hole, const uint8_t* __restrict__ hd, 
   using disp_acc = at::opmath_type<disp_t>;
   extern __shared__ __align__(16) uint8_t band_levels[];
   const int64_t HW = H * W, HR = 2 * (F - 1);
-  const int warps = blockDim.x / 32, warp = threadIdx.x / 32, lane = threadIdx.x & 31;
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
-    const int64_t b = g / bands_per_image, y0 = (g - b * bands_per_image) * R;
-    const int64_t y1 = y0 + R < H ? y0 + R : H;
-    const int64_t e0 = y0 - (F - 1) > 0 ? y0 - (F - 1) : 0, e1 = y1 + (F - 1) < H ? y1 + (F - 1) : H;
-    const int64_t ext = e1 - e0;
-    // rows outside the band: how far out (0 inside), and their scratch row
-    auto dist = [&](int64_t y) -> int64_t { return y < y0 ? y0 - y : (y >= y1 ? y - y1 + 1 : 0); };
-    auto halo = [&](int64_t y) -> int64_t { return y < y0 ? y0 - 1 - y : (F - 1) + (y - y1); };
+    const Band band(g, bands_per_image, R, H, F - 1, F - 1);
+    const int64_t b = band.b, e0 = band.l0, e1 = band.l1;
+    // the values of row y: the output in the band's own rows, the scratch in its halo rows
     auto img_row = [&](int64_t c) {
       return [&, c](int64_t y) -> img_t* {
-        return dist(y) == 0 ? out + (b * C + c) * HW + y * W : simg + ((g * HR + halo(y)) * C + c) * W;
+        return band.dist(y) == 0 ? out + (b * C + c) * HW + y * W : simg + ((g * HR + band.halo(y)) * C + c) * W;
       };
     };
     auto disp_row = [&](int64_t y) -> disp_t* {
-      return dist(y) == 0 ? rdisp + b * HW + y * W : sdisp + (g * HR + halo(y)) * W;
+      return band.dist(y) == 0 ? rdisp + b * HW + y * W : sdisp + (g * HR + band.halo(y)) * W;
     };
-    // calls body(y, x) at the listed holes of the extended rows at most `reach` rows outside the band, a warp per
-    // row, its lanes on the row's holes
-    auto for_each_hole = [&](int64_t reach, auto body) {
-      for (int64_t y = e0 + warp; y < e1; y += warps) {
-        if (dist(y) > reach) continue;
-        const int64_t r = b * H + y;
-        const int n = hole_count[r];
-        for (int j = lane; j < n; j += 32) body(y, static_cast<int64_t>(hole_list[r * W + j]));
-      }
-    };
-
-    // the level map: 0 (landed) everywhere, then each hole's level
-    {
-      uint4* v = reinterpret_cast<uint4*>(band_levels);
-      const int64_t n16 = ext * W / 16;
-      for (int64_t i = threadIdx.x; i < n16; i += blockDim.x) v[i] = uint4{0u, 0u, 0u, 0u};
-      for (int64_t i = n16 * 16 + threadIdx.x; i < ext * W; i += blockDim.x) band_levels[i] = 0;
-    }
-    __syncthreads();
-    for_each_hole(F - 1, [&](int64_t y, int64_t x) {
-      band_levels[(y - e0) * W + x] = level_from_rows(hd + b * HW, H, W, y, x, F);
-    });
-    __syncthreads();
+    band_level_map(band_levels, band, hd, hole_list, hole_count, H, W, F);
 
     // pass 1, from the landed neighbours (final since the splat)
-    for_each_hole(F - 1, [&](int64_t y, int64_t x) {
+    for_each_band_hole(band, F - 1, hole_list, hole_count, H, W, [&](int64_t y, int64_t x) {
       if (band_levels[(y - e0) * W + x] != 1) return;
       const uint32_t m = neighbours_landed(hole + b * HW, H, W, y, x);
       for (int64_t c = 0; c < C; ++c) {
@@ -157,7 +180,7 @@ fill_band_kernel(const bool* __restrict__ hole, const uint8_t* __restrict__ hd, 
     // passes 2..F, from the level-(k-1) holes of the previous pass
     for (int k = 2; k <= F; ++k) {
       __syncthreads();
-      for_each_hole(F - k, [&](int64_t y, int64_t x) {
+      for_each_band_hole(band, F - k, hole_list, hole_count, H, W, [&](int64_t y, int64_t x) {
         if (band_levels[(y - e0) * W + x] != k) return;
         const uint32_t m = band_neighbours_with_level(band_levels, e0, e1, W, y, x, static_cast<uint8_t>(k - 1));
         for (int64_t c = 0; c < C; ++c) {
@@ -194,51 +217,28 @@ fill_band_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restri
   using disp_acc = at::opmath_type<disp_t>;
   extern __shared__ __align__(16) uint8_t band_levels[];
   const int64_t HW = H * W, HR = 2 * F;
-  const int warps = blockDim.x / 32, warp = threadIdx.x / 32, lane = threadIdx.x & 31;
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
-    const int64_t b = g / bands_per_image, y0 = (g - b * bands_per_image) * R;
-    const int64_t y1 = y0 + R < H ? y0 + R : H;
-    // the level map's rows [l0, l1): the term rows [y0 - F, y1 + F) and one more on each side
-    const int64_t l0 = y0 - (F + 1) > 0 ? y0 - (F + 1) : 0, l1 = y1 + (F + 1) < H ? y1 + (F + 1) : H;
-    const int64_t ext = l1 - l0;
-    auto dist = [&](int64_t y) -> int64_t { return y < y0 ? y0 - y : (y >= y1 ? y - y1 + 1 : 0); };
-    auto halo = [&](int64_t y) -> int64_t { return y < y0 ? y0 - 1 - y : F + (y - y1); };
+    // the level map's rows: the term rows [y0 - F, y1 + F) and one more on each side
+    const Band band(g, bands_per_image, R, H, F + 1, F);
+    const int64_t b = band.b, l0 = band.l0, l1 = band.l1, y0 = band.y0, y1 = band.y1;
+    // the terms of row y: `term` in the band's own rows, the scratch in its halo rows
     auto img_terms = [&](int64_t c) {
       return [&, c](int64_t y) -> img_acc* {
-        return dist(y) == 0 ? term + (b * C + c) * HW + y * W : sterm + ((g * HR + halo(y)) * C + c) * W;
+        return band.dist(y) == 0 ? term + (b * C + c) * HW + y * W : sterm + ((g * HR + band.halo(y)) * C + c) * W;
       };
     };
     auto disp_terms = [&](int64_t y) -> disp_acc* {
-      return dist(y) == 0 ? term_d + b * HW + y * W : sterm_d + (g * HR + halo(y)) * W;
+      return band.dist(y) == 0 ? term_d + b * HW + y * W : sterm_d + (g * HR + band.halo(y)) * W;
     };
     const uint8_t* lev = band_levels;
     auto level_at = [&](int64_t y, int64_t x) -> uint8_t { return lev[(y - l0) * W + x]; };
-    // calls body(y, x) at the listed holes of the rows [l0, l1) at most `reach` rows outside the band
-    auto for_each_hole = [&](int64_t reach, auto body) {
-      for (int64_t y = l0 + warp; y < l1; y += warps) {
-        if (dist(y) > reach) continue;
-        const int64_t r = b * H + y;
-        const int n = hole_count[r];
-        for (int j = lane; j < n; j += 32) body(y, static_cast<int64_t>(hole_list[r * W + j]));
-      }
-    };
-
-    {
-      uint4* v = reinterpret_cast<uint4*>(band_levels);
-      const int64_t n16 = ext * W / 16;
-      for (int64_t i = threadIdx.x; i < n16; i += blockDim.x) v[i] = uint4{0u, 0u, 0u, 0u};
-      for (int64_t i = n16 * 16 + threadIdx.x; i < ext * W; i += blockDim.x) band_levels[i] = 0;
-    }
-    __syncthreads();
-    for_each_hole(F + 1, [&](int64_t y, int64_t x) {
-      band_levels[(y - l0) * W + x] = level_from_rows(hd + b * HW, H, W, y, x, F);
-    });
+    band_level_map(band_levels, band, hd, hole_list, hole_count, H, W, F);
 
     // passes k = F..1: a level-k hole at most k rows out stores its term, (its gradient + the level-(k+1) terms
     // around it) / its number of level-(k-1) neighbours, as fill_backward_term
     for (int k = F; k >= 1; --k) {
-      __syncthreads();
-      for_each_hole(k, [&](int64_t y, int64_t x) {
+      if (k < F) __syncthreads();
+      for_each_band_hole(band, k, hole_list, hole_count, H, W, [&](int64_t y, int64_t x) {
         if (level_at(y, x) != k) return;
         const uint32_t below = band_neighbours_with_level(lev, l0, l1, W, y, x, static_cast<uint8_t>(k - 1));
         const uint32_t above =
