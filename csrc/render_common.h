@@ -203,13 +203,20 @@ PS_HD uint32_t neighbours_below(const uint8_t* level, int64_t H, int64_t W, int6
 
 // Sum in acc_t of v at the neighbours of p selected by `mask`, in neighbour order from 0 (every backend's
 // order; the fill passes, forward and transposed, and the gather all add this way).
-template <typename acc_t, typename T>
-PS_HD acc_t neighbour_sum(const T* v, int64_t W, int64_t p, uint32_t mask) {
+// neighbour_sum_rows reads the plane through row(yy), a pointer to its row yy (the CUDA band kernels keep some
+// rows in scratch of their own), at the neighbours of (y, x).
+template <typename acc_t, typename Row>
+PS_HD acc_t neighbour_sum_rows(const Row& row, int64_t y, int64_t x, uint32_t mask) {
   acc_t s = acc_t(0);
   PS_UNROLL
   for (int i = 0; i < 8; ++i)
-    if ((mask >> i) & 1u) s += static_cast<acc_t>(v[p + nb_dy(i) * W + nb_dx(i)]);
+    if ((mask >> i) & 1u) s += static_cast<acc_t>(row(y + nb_dy(i))[x + nb_dx(i)]);
   return s;
+}
+
+template <typename acc_t, typename T>
+PS_HD acc_t neighbour_sum(const T* v, int64_t W, int64_t p, uint32_t mask) {
+  return neighbour_sum_rows<acc_t>([v, W, p](int64_t dy) { return v + p + dy * W; }, 0, 0, mask);
 }
 
 // Forward hole filling at pixel p of one plane of `values` (C channels, plane stride HW): the mean of the

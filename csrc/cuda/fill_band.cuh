@@ -59,36 +59,12 @@ inline BandLaunch band_launch(int64_t B, int64_t H, int64_t W, int F, int64_t sm
   return L;
 }
 
-// Bit i set when neighbour i of (y, x) lies in the extended rows [e0, e1) and the columns [0, W) and has level
-// `want` in the band's level map (row y - e0 at lev + (y - e0) * W).
-PS_HD uint32_t band_neighbours_with_level(const uint8_t* lev, int64_t e0, int64_t e1, int64_t W, int64_t y,
-                                          int64_t x, uint8_t want) {
-  uint32_t mask = 0;
-  PS_UNROLL
-  for (int i = 0; i < 8; ++i) {
-    const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
-    if (yy >= e0 && yy < e1 && xx >= 0 && xx < W && lev[(yy - e0) * W + xx] == want) mask |= (1u << i);
-  }
-  return mask;
-}
-
-// neighbour_sum with the rows read through row(yy): the sum in acc_t, in neighbour order, of the neighbours of
-// (y, x) selected by `mask`.
-template <typename acc_t, typename Row>
-PS_HD acc_t band_sum(const Row& row, int64_t y, int64_t x, uint32_t mask) {
-  acc_t s = acc_t(0);
-  PS_UNROLL
-  for (int i = 0; i < 8; ++i)
-    if ((mask >> i) & 1u) s += static_cast<acc_t>(row(y + nb_dy(i))[x + nb_dx(i)]);
-  return s;
-}
-
 // fill_mean's arithmetic with the neighbours read through row(yy) (a pointer to row yy of the plane) and the
-// result stored at *dst: the sum in acc_t in neighbour order, over the count, in scalar_t.
+// result stored at *dst: render_common.h's neighbour sum, over the count, in scalar_t.
 template <typename scalar_t, typename acc_t, typename Row>
 PS_HD void band_mean(const Row& row, int64_t y, int64_t x, uint32_t mask, scalar_t* dst) {
   const acc_t n = static_cast<acc_t>(popcount8(mask));
-  *dst = static_cast<scalar_t>(band_sum<acc_t>(row, y, x, mask) / n);
+  *dst = static_cast<scalar_t>(neighbour_sum_rows<acc_t>(row, y, x, mask) / n);
 }
 
 // Band g of a launch: image b, own rows [y0, y1), level-map rows [l0, l1) (`reach` rows beyond the band on each
@@ -124,8 +100,9 @@ __device__ __forceinline__ void for_each_band_hole(const Band& band, int64_t rea
   }
 }
 
-// The band's level map in shared memory (row y at lev + (y - l0) * W): 0 (landed) everywhere, then each listed
-// hole's level from the row distances hd (render_common.h's level_from_rows). Ends with a block barrier.
+// The band's level map in shared memory (row y at lev + (y - l0) * W, so that render_common.h's
+// neighbours_with_level reads it as a plane of l1 - l0 rows at row y - l0): 0 (landed) everywhere, then each
+// listed hole's level from the row distances hd (level_from_rows). Ends with a block barrier.
 __device__ __forceinline__ void band_level_map(uint8_t* lev, const Band& band, const uint8_t* __restrict__ hd,
                                                const int* __restrict__ hole_list, const int* __restrict__ hole_count,
                                                int64_t H, int64_t W, int F) {
@@ -182,7 +159,7 @@ fill_band_kernel(const bool* __restrict__ hole, const uint8_t* __restrict__ hd, 
       __syncthreads();
       for_each_band_hole(band, F - k, hole_list, hole_count, H, W, [&](int64_t y, int64_t x) {
         if (band_levels[(y - e0) * W + x] != k) return;
-        const uint32_t m = band_neighbours_with_level(band_levels, e0, e1, W, y, x, static_cast<uint8_t>(k - 1));
+        const uint32_t m = neighbours_with_level(band_levels, e1 - e0, W, y - e0, x, static_cast<uint8_t>(k - 1));
         for (int64_t c = 0; c < C; ++c) {
           const auto row = img_row(c);
           band_mean<img_t, img_acc>(row, y, x, m, row(y) + x);
@@ -240,22 +217,22 @@ fill_band_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restri
       if (k < F) __syncthreads();
       for_each_band_hole(band, k, hole_list, hole_count, H, W, [&](int64_t y, int64_t x) {
         if (level_at(y, x) != k) return;
-        const uint32_t below = band_neighbours_with_level(lev, l0, l1, W, y, x, static_cast<uint8_t>(k - 1));
+        const uint32_t below = neighbours_with_level(lev, l1 - l0, W, y - l0, x, static_cast<uint8_t>(k - 1));
         const uint32_t above =
-            k < F ? band_neighbours_with_level(lev, l0, l1, W, y, x, static_cast<uint8_t>(k + 1)) : 0u;
+            k < F ? neighbours_with_level(lev, l1 - l0, W, y - l0, x, static_cast<uint8_t>(k + 1)) : 0u;
         const int64_t p = y * W + x;
         {
           const img_acc w = img_acc(1) / static_cast<img_acc>(popcount8(below));
           for (int64_t c = 0; c < C; ++c) {
             const auto rows = img_terms(c);
             img_acc v = static_cast<img_acc>(grad[(b * C + c) * HW + p]);
-            if (above != 0u) v += band_sum<img_acc>(rows, y, x, above);
+            if (above != 0u) v += neighbour_sum_rows<img_acc>(rows, y, x, above);
             rows(y)[x] = v * w;
           }
         }
         const disp_acc w = disp_acc(1) / static_cast<disp_acc>(popcount8(below));
         disp_acc v = static_cast<disp_acc>(grad_d[b * HW + p]);
-        if (above != 0u) v += band_sum<disp_acc>(disp_terms, y, x, above);
+        if (above != 0u) v += neighbour_sum_rows<disp_acc>(disp_terms, y, x, above);
         disp_terms(y)[x] = v * w;
       });
     }
@@ -269,18 +246,18 @@ fill_band_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restri
         const int64_t q = y * W + t;
         const bool won = t >= 0;
         const bool fallback = level_at(y, x) == kUnfilled;
-        const uint32_t m = won ? band_neighbours_with_level(lev, l0, l1, W, y, t, 1) : 0u;
+        const uint32_t m = won ? neighbours_with_level(lev, l1 - l0, W, y - l0, t, 1) : 0u;
         const bool ext_grad = m != 0u;
         for (int64_t c = 0; c < C; ++c) {
           const img_t* gc = grad + (b * C + c) * HW;
           const img_acc gq = won ? static_cast<img_acc>(gc[q]) : img_acc(0);
-          const img_acc eq = ext_grad ? band_sum<img_acc>(img_terms(c), y, t, m) : img_acc(0);
+          const img_acc eq = ext_grad ? neighbour_sum_rows<img_acc>(img_terms(c), y, t, m) : img_acc(0);
           const img_acc gp = fallback ? static_cast<img_acc>(gc[p]) : img_acc(0);
           gimg[(b * C + c) * HW + p] = static_cast<img_t>(gather_sum(won, gq, ext_grad, eq, fallback, gp));
         }
         const disp_t* gdb = grad_d + b * HW;
         const disp_acc gq = won ? static_cast<disp_acc>(gdb[q]) : disp_acc(0);
-        const disp_acc eq = ext_grad ? band_sum<disp_acc>(disp_terms, y, t, m) : disp_acc(0);
+        const disp_acc eq = ext_grad ? neighbour_sum_rows<disp_acc>(disp_terms, y, t, m) : disp_acc(0);
         const disp_acc gp = fallback ? static_cast<disp_acc>(gdb[p]) : disp_acc(0);
         gdisp[b * HW + p] = static_cast<disp_t>(gather_sum(won, gq, ext_grad, eq, fallback, gp));
       }
