@@ -155,10 +155,25 @@ def test_emulated_band_backward_matches_cpu_kernel(harness, case, rows):
     assert_bitwise(gemu[1], gref[1], "grad_disparity")
 
 
-def backward_case(case):
-    """The arguments of render_backward for CASES[case] (random output gradients, the CPU kernel's masks) and the
-    CPU kernel's gradients."""
-    shape, kind, baseline, fill_iters, dtype = CASES[case]
+# Rows of two of the band gather's steps of kBandThreads x kBandGatherBatch = 1024 pixels, the second one short:
+# every slot of a thread's batch is used, some past the row's end, and the unfilled holes (the right border's
+# strip) lie in the last slot of the second step (no CASES row is wider than 300).
+WIDE_CASE = ((1, 3, 4, 2000), "planar", 1.0, 4, torch.float32)
+
+
+@pytest.mark.parametrize("rows", [0, 4])
+def test_emulated_band_backward_wide_rows(harness, rows):
+    """The band backward on rows of 2000 pixels, bitwise against the CPU kernel's backward."""
+    args, gref = backward_case(len(CASES), WIDE_CASE)
+    gemu = harness.bwd_band(*args, rows)
+    assert_bitwise(gemu[0], gref[0], "grad_image")
+    assert_bitwise(gemu[1], gref[1], "grad_disparity")
+
+
+def backward_case(case, spec=None):
+    """The arguments of render_backward for CASES[case], or for `spec` (a CASES row) with seed `case`, (random
+    output gradients, the CPU kernel's masks) and the CPU kernel's gradients."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case] if spec is None else spec
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
     gen = torch.Generator().manual_seed(case)

@@ -26,6 +26,7 @@
 #include <ATen/OpMathType.h>
 
 #include <cstdint>
+#include <type_traits>
 
 #include "render_common.h"
 
@@ -35,6 +36,8 @@ namespace pseudostereo {
 // mode's per-pass kernels).
 constexpr int kBandMaxFill = 8;
 constexpr int kBandThreads = 256;
+// pixels a thread of the band backward's gather loads at a time
+constexpr int kBandGatherBatch = 4;
 
 // Geometry of one launch: R own rows per band, halo_rows scratch rows per band (forward 2 (F - 1), backward 2F),
 // ext_rows the most rows of one band's level map (forward R + 2 (F - 1), backward R + 2F + 2), smem its bytes.
@@ -238,28 +241,53 @@ fill_band_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restri
     }
     __syncthreads();
 
-    // the gather over the band's own source pixels, as gather_backward_term_pixel
+    // the gather over the band's own source pixels, as gather_backward_term_pixel, kBandGatherBatch pixels a
+    // thread at a time (x, x + blockDim.x, ...: each a coalesced row segment), their loads issued before any is
+    // used: at a few blocks per SM, one pixel at a time would leave a thread waiting on memory two to three times
+    // per pixel (its disparity, then its target's gradient), far fewer bytes in flight than the bandwidth needs
+    constexpr int K = kBandGatherBatch;
+    const int64_t step = blockDim.x;
     for (int64_t y = y0; y < y1; ++y)
-      for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
-        const int64_t p = y * W + x;
-        const int64_t t = valid[b * HW + p] ? target_column(x, baseline, static_cast<float>(disp[b * HW + p]), W) : -1;
-        const int64_t q = y * W + t;
-        const bool won = t >= 0;
-        const bool fallback = level_at(y, x) == kUnfilled;
-        const uint32_t m = won ? neighbours_with_level(lev, l1 - l0, W, y - l0, t, 1) : 0u;
-        const bool ext_grad = m != 0u;
-        for (int64_t c = 0; c < C; ++c) {
-          const img_t* gc = grad + (b * C + c) * HW;
-          const img_acc gq = won ? static_cast<img_acc>(gc[q]) : img_acc(0);
-          const img_acc eq = ext_grad ? neighbour_sum_rows<img_acc>(img_terms(c), y, t, m) : img_acc(0);
-          const img_acc gp = fallback ? static_cast<img_acc>(gc[p]) : img_acc(0);
-          gimg[(b * C + c) * HW + p] = static_cast<img_t>(gather_sum(won, gq, ext_grad, eq, fallback, gp));
+      for (int64_t x0 = threadIdx.x; x0 < W; x0 += K * step) {
+        int64_t t[K];  // slot k is pixel x0 + k * step: its target column (-1: did not win), ...
+        bool fallback[K];  // ... whether its own target pixel stayed unfilled, ...
+        uint32_t m[K];  // ... and its target's level-1 neighbours
+        bool vk[K];
+        float dk[K];
+#pragma unroll
+        for (int k = 0; k < K; ++k) {
+          const int64_t x = x0 + k * step;
+          vk[k] = x < W && valid[b * HW + y * W + x];
+          dk[k] = x < W ? static_cast<float>(disp[b * HW + y * W + x]) : 0.f;
         }
-        const disp_t* gdb = grad_d + b * HW;
-        const disp_acc gq = won ? static_cast<disp_acc>(gdb[q]) : disp_acc(0);
-        const disp_acc eq = ext_grad ? neighbour_sum_rows<disp_acc>(disp_terms, y, t, m) : disp_acc(0);
-        const disp_acc gp = fallback ? static_cast<disp_acc>(gdb[p]) : disp_acc(0);
-        gdisp[b * HW + p] = static_cast<disp_t>(gather_sum(won, gq, ext_grad, eq, fallback, gp));
+#pragma unroll
+        for (int k = 0; k < K; ++k) {
+          const int64_t x = x0 + k * step;
+          t[k] = vk[k] ? target_column(x, baseline, dk[k], W) : -1;
+          fallback[k] = x < W && level_at(y, x) == kUnfilled;
+          m[k] = t[k] >= 0 ? neighbours_with_level(lev, l1 - l0, W, y - l0, t[k], 1) : 0u;
+        }
+        // one plane: g and dst its row y of the output gradient and of the input gradient, terms(yy) its terms'
+        // row yy; `zero` gives the accumulation type
+        auto gather_plane = [&](auto zero, const auto* g, auto* dst, const auto& terms) {
+          using acc_t = decltype(zero);
+          acc_t gq[K], gp[K];
+#pragma unroll
+          for (int k = 0; k < K; ++k) {
+            gq[k] = t[k] >= 0 ? static_cast<acc_t>(g[t[k]]) : zero;
+            gp[k] = fallback[k] ? static_cast<acc_t>(g[x0 + k * step]) : zero;
+          }
+#pragma unroll
+          for (int k = 0; k < K; ++k)
+            if (x0 + k * step < W) {
+              const acc_t eq = m[k] != 0u ? neighbour_sum_rows<acc_t>(terms, y, t[k], m[k]) : zero;
+              dst[x0 + k * step] = static_cast<std::remove_pointer_t<decltype(dst)>>(
+                  gather_sum(t[k] >= 0, gq[k], m[k] != 0u, eq, fallback[k], gp[k]));
+            }
+        };
+        for (int64_t c = 0; c < C; ++c)
+          gather_plane(img_acc(0), grad + (b * C + c) * HW + y * W, gimg + (b * C + c) * HW + y * W, img_terms(c));
+        gather_plane(disp_acc(0), grad_d + b * HW + y * W, gdisp + b * HW + y * W, disp_terms);
       }
     __syncthreads();  // the next band rewrites the level map
   }
