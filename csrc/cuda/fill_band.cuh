@@ -243,8 +243,9 @@ fill_band_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restri
 
     // the gather over the band's own source pixels, as gather_backward_term_pixel, kBandGatherBatch pixels a
     // thread at a time (x, x + blockDim.x, ...: each a coalesced row segment), their loads issued before any is
-    // used: at a few blocks per SM, one pixel at a time would leave a thread waiting on memory two to three times
-    // per pixel (its disparity, then its target's gradient), far fewer bytes in flight than the bandwidth needs
+    // used: at two blocks per SM (the kernel's registers allow no more), one pixel at a time would leave a thread
+    // waiting on memory two to three times per pixel (its disparity, then its target's gradient), far fewer bytes
+    // in flight than the bandwidth needs (docs/benchmarks.md, "The band gather, batched")
     constexpr int K = kBandGatherBatch;
     const int64_t step = blockDim.x;
     for (int64_t y = y0; y < y1; ++y)
