@@ -98,13 +98,8 @@ def test_emulated_kernels_match_cpu_kernel(harness, variant, case):
     assert_bitwise(out, ref[0], "rendered")
     assert_bitwise(rdisp, ref[1], "rendered_disparity")
 
-    gen = torch.Generator().manual_seed(case)
-    g = torch.rand(image.shape, generator=gen).to(dtype)
-    gd = torch.rand(disp.shape, generator=gen).to(dtype)
-    gref = torch.ops.pseudostereo.render_backward(g, gd, disp, ref[2], ref[3], baseline, fill_iters)
-    gemu = harness.bwd(g, gd, disp, ref[2], ref[3], baseline, fill_iters, bits)
-    assert_bitwise(gemu[0], gref[0], "grad_image")
-    assert_bitwise(gemu[1], gref[1], "grad_disparity")
+    args, gref = backward_case(case)
+    assert_backward_bitwise(harness.bwd(*args, bits), gref)
 
 
 @pytest.mark.parametrize("keys", ["shared", "global"])
@@ -150,9 +145,7 @@ def test_emulated_band_backward_matches_cpu_kernel(harness, case, rows):
     if not 1 <= CASES[case][3] <= 8:
         pytest.skip("the band fill serves fill_iters 1 to 8")
     args, gref = backward_case(case)
-    gemu = harness.bwd_band(*args, rows)
-    assert_bitwise(gemu[0], gref[0], "grad_image")
-    assert_bitwise(gemu[1], gref[1], "grad_disparity")
+    assert_backward_bitwise(harness.bwd_band(*args, rows), gref)
 
 
 # Rows of two of the band gather's steps of kBandThreads x kBandGatherBatch = 1024 pixels, the second one short:
@@ -165,9 +158,13 @@ WIDE_CASE = ((1, 3, 4, 2000), "planar", 1.0, 4, torch.float32)
 def test_emulated_band_backward_wide_rows(harness, rows):
     """The band backward on rows of 2000 pixels, bitwise against the CPU kernel's backward."""
     args, gref = backward_case(len(CASES), WIDE_CASE)
-    gemu = harness.bwd_band(*args, rows)
-    assert_bitwise(gemu[0], gref[0], "grad_image")
-    assert_bitwise(gemu[1], gref[1], "grad_disparity")
+    assert_backward_bitwise(harness.bwd_band(*args, rows), gref)
+
+
+def assert_backward_bitwise(got, ref):
+    """The two gradients of an emulated backward equal the CPU kernel's `ref`, bitwise."""
+    assert_bitwise(got[0], ref[0], "grad_image")
+    assert_bitwise(got[1], ref[1], "grad_disparity")
 
 
 def backward_case(case, spec=None):
@@ -249,9 +246,7 @@ def test_emulated_term_backward_matches_cpu_kernel(harness, case):
     """The CUDA term backward (hole_lists.cuh's list and pass kernels, then the gather's per-pixel steps, in its
     kernels' order) on the host, bitwise against the CPU kernel's backward."""
     args, gref = backward_case(case)
-    gemu = harness.bwd_term(*args)
-    assert_bitwise(gemu[0], gref[0], "grad_image")
-    assert_bitwise(gemu[1], gref[1], "grad_disparity")
+    assert_backward_bitwise(harness.bwd_term(*args), gref)
 
 
 @pytest.mark.parametrize("fill_iters", [0, 1, 2, 4, 8, 16, 254])
