@@ -86,6 +86,12 @@ struct Band {
   // how many rows outside the band row y lies (0 inside)
   PS_HD int64_t dist(int64_t y) const { return y < y0 ? y0 - y : (y >= y1 ? y - y1 + 1 : 0); }
   PS_HD int64_t halo(int64_t y) const { return y < y0 ? y0 - 1 - y : side + (y - y1); }
+  // Row y of plane c (of C) of image b for this band, band g of its launch: in `own` ([B, C, H, W]) in the band's
+  // own rows, in `scratch` ([bands, 2 * side, C, W]) in its halo rows.
+  template <typename T>
+  PS_HD T* row(T* own, T* scratch, int64_t g, int64_t C, int64_t c, int64_t H, int64_t W, int64_t y) const {
+    return dist(y) == 0 ? own + ((b * C + c) * H + y) * W : scratch + ((g * 2 * side + halo(y)) * C + c) * W;
+  }
 };
 
 // Calls body(y, x) at the listed holes of the band's level-map rows at most `reach` rows outside the band, a warp
@@ -131,19 +137,13 @@ fill_band_kernel(const bool* __restrict__ hole, const uint8_t* __restrict__ hd, 
   using img_acc = at::opmath_type<img_t>;
   using disp_acc = at::opmath_type<disp_t>;
   extern __shared__ __align__(16) uint8_t band_levels[];
-  const int64_t HW = H * W, HR = 2 * (F - 1);
+  const int64_t HW = H * W;
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
     const Band band(g, bands_per_image, R, H, F - 1, F - 1);
     const int64_t b = band.b, e0 = band.l0, e1 = band.l1;
     // the values of row y: the output in the band's own rows, the scratch in its halo rows
-    auto img_row = [&](int64_t c) {
-      return [&, c](int64_t y) -> img_t* {
-        return band.dist(y) == 0 ? out + (b * C + c) * HW + y * W : simg + ((g * HR + band.halo(y)) * C + c) * W;
-      };
-    };
-    auto disp_row = [&](int64_t y) -> disp_t* {
-      return band.dist(y) == 0 ? rdisp + b * HW + y * W : sdisp + (g * HR + band.halo(y)) * W;
-    };
+    auto img_row = [&](int64_t c) { return [&, c](int64_t y) { return band.row(out, simg, g, C, c, H, W, y); }; };
+    auto disp_row = [&](int64_t y) { return band.row(rdisp, sdisp, g, 1, 0, H, W, y); };
     band_level_map(band_levels, band, hd, hole_list, hole_count, H, W, F);
 
     // pass 1, from the landed neighbours (final since the splat)
@@ -196,20 +196,14 @@ fill_band_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restri
   using img_acc = at::opmath_type<img_t>;
   using disp_acc = at::opmath_type<disp_t>;
   extern __shared__ __align__(16) uint8_t band_levels[];
-  const int64_t HW = H * W, HR = 2 * F;
+  const int64_t HW = H * W;
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
     // the level map's rows: the term rows [y0 - F, y1 + F) and one more on each side
     const Band band(g, bands_per_image, R, H, F + 1, F);
     const int64_t b = band.b, l0 = band.l0, l1 = band.l1, y0 = band.y0, y1 = band.y1;
     // the terms of row y: `term` in the band's own rows, the scratch in its halo rows
-    auto img_terms = [&](int64_t c) {
-      return [&, c](int64_t y) -> img_acc* {
-        return band.dist(y) == 0 ? term + (b * C + c) * HW + y * W : sterm + ((g * HR + band.halo(y)) * C + c) * W;
-      };
-    };
-    auto disp_terms = [&](int64_t y) -> disp_acc* {
-      return band.dist(y) == 0 ? term_d + b * HW + y * W : sterm_d + (g * HR + band.halo(y)) * W;
-    };
+    auto img_terms = [&](int64_t c) { return [&, c](int64_t y) { return band.row(term, sterm, g, C, c, H, W, y); }; };
+    auto disp_terms = [&](int64_t y) { return band.row(term_d, sterm_d, g, 1, 0, H, W, y); };
     const uint8_t* lev = band_levels;
     auto level_at = [&](int64_t y, int64_t x) -> uint8_t { return lev[(y - l0) * W + x]; };
     band_level_map(band_levels, band, hd, hole_list, hole_count, H, W, F);
