@@ -180,7 +180,7 @@ def main(argv=None):
     env = dict(torch=torch.__version__, cuda=torch.version.cuda, python=platform.python_version(),
                cpu=platform.processor() or platform.machine(), threads=args.threads, fill_iters=args.fill_iters,
                pseudostereo=pseudostereo.__version__,
-               cuda_fill=os.environ.get("PSEUDOSTEREO_CUDA_FILL") or "pixel",  # csrc/cuda/launch.cuh
+               cuda_fill=os.environ.get("PSEUDOSTEREO_CUDA_FILL") or "auto",  # csrc/cuda/launch.cuh
                cuda_band_rows=os.environ.get("PSEUDOSTEREO_CUDA_BAND_ROWS") or "auto")
     results = {"env": env, "devices": {}}
     for device in devices:

@@ -10,6 +10,9 @@
 #   OUT=dir bash benchmarks/gpu_all.sh models   # the model and training steps only (builds if needed)
 #   OUT=dir bash benchmarks/gpu_all.sh fill     # the PSEUDOSTEREO_CUDA_FILL variants (csrc/cuda/launch.cuh) in
 #                                                #   one call: CUDA tests, timings, sanitizers
+#   OUT=dir bash benchmarks/gpu_all.sh auto     # the default fill: CUDA tests, benchmarks/sweep_fill.py (SWEEP_MODES,
+#                                                #   default "pixel term auto"), timings under auto and pixel,
+#                                                #   auto's profile, Nsight Compute on term
 #   OUT=dir bash benchmarks/gpu_all.sh band     # the band fill in a short call: its CUDA tests, its and pixel's
 #                                                #   timings, its profile, term's timings, sanitizers under band
 #   OUT=dir bash benchmarks/gpu_all.sh ncu      # Nsight Compute counters of every render kernel (one fwd + bwd)
@@ -96,6 +99,28 @@ if [[ $PHASE == fill ]]; then
       python benchmarks/bench_render.py --device cuda --json "$LOGS/bench_render_band_rows$rows.json"
     tail -7 "$LOGS/bench_render_band_rows$rows.txt"
   done
+fi
+if [[ $PHASE == auto ]]; then
+  # the default fill (auto: pixel or term per direction by rows): the CUDA suite, the sweep that sets auto's
+  # thresholds, the render benchmark under auto and under pixel, auto's profile, Nsight Compute on term
+  step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
+  grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
+  step sweep_fill 200 python benchmarks/sweep_fill.py --modes ${SWEEP_MODES:-pixel term auto} \
+    --json "$LOGS/sweep_fill.json"
+  cat "$LOGS/sweep_fill.txt"
+  for mode in auto pixel; do
+    step bench_render_$mode 60 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/bench_render.py --device cuda \
+      --json "$LOGS/bench_render_$mode.json"
+    tail -7 "$LOGS/bench_render_$mode.txt"
+  done
+  step profile_auto 40 python benchmarks/profile_render.py
+  cat "$LOGS/profile_auto.txt"
+  step ncu_term 120 env PSEUDOSTEREO_CUDA_FILL=term ncu --clock-control none --kernel-name-base function \
+    -k 'regex:splat_rows|fill_list|row_list|level_list|fill_backward_term|gather_backward_term' -c 10 \
+    --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
+    --section MemoryWorkloadAnalysis python benchmarks/profile_render.py --once
+  grep -a -E "^  [a-z_]+.*\(|Duration|Compute \(SM\) Throughput|Memory Throughput|Achieved Occupancy|Warp Cycles Per Issued|Registers Per" \
+    "$LOGS/ncu_term.txt" | head -80
 fi
 if [[ $PHASE == band ]]; then
   # the band fill in a short call: its CUDA tests, then its timings beside pixel's, its kernel profile, term's

@@ -49,3 +49,26 @@ def test_build_stamp_follows_sources_torch_and_arch(tmp_path):
     assert added not in (first, changed)
     (tree / "setup.py").write_text((tree / "setup.py").read_text() + "\n# changed\n")
     assert _stamp(tree) not in (first, changed, added)
+
+
+def test_sweep_fill_parses_its_shapes_and_tables(capsys):
+    """benchmarks/sweep_fill.py, the tool that sets auto's row thresholds, on what a CPU machine can check: its
+    shape argument and its tables (the timings need a GPU)."""
+    import argparse
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import sweep_fill
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    assert sweep_fill.parse_shape("8x3x256x512") == (8, 3, 256, 512)
+    for bad in ("8x3", "8x3x256x0", "8x3xax512"):
+        with pytest.raises(argparse.ArgumentTypeError, match="expected BxCxHxW"):
+            sweep_fill.parse_shape(bad)
+    result = dict(shape="8x3x256x512", rows=2048, times={"pixel": (60e-6, 190e-6), "term": (80e-6, 140e-6)})
+    sweep_fill.print_table("forward", [result], ["pixel", "term"])
+    sweep_fill.print_table("backward", [result], ["pixel", "term"])
+    out = capsys.readouterr().out.splitlines()
+    fwd, bwd = out[out.index("### forward") + 3], out[out.index("### backward") + 3]
+    assert "60.0 us (1.00x)" in fwd and "80.0 us (1.33x)" in fwd and fwd.rstrip(" |").endswith("pixel")
+    assert "140.0 us (0.74x)" in bwd and bwd.rstrip(" |").endswith("term")

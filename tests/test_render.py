@@ -450,7 +450,7 @@ CUDA_FILL_CASES = [  # (shape, kind, baseline, fill_iters, dtype)
 
 
 @pytest.mark.cuda
-@pytest.mark.parametrize("mode", ["pixel", "bits", "tile", "term", "band"])
+@pytest.mark.parametrize("mode", ["auto", "pixel", "bits", "tile", "term", "band"])
 @pytest.mark.parametrize("case", range(len(CUDA_FILL_CASES)))
 def test_cuda_fill_modes_are_bitwise_group(case, mode, monkeypatch):
     """Every PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) computes exactly what the first per-pass
@@ -490,12 +490,43 @@ def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
 
 
 @pytest.mark.cuda
+@pytest.mark.parametrize("setting", [None, "auto"])
+def test_cuda_fill_auto_switches_to_term_at_its_row_thresholds(setting, monkeypatch):
+    """auto, the default, runs term's kernels from 1536 rows (B * H) in the backward and from 8192 in the forward
+    (kAutoTermRowsBackward / kAutoTermRowsForward, csrc/cuda/launch.cuh), pixel's below."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    from torch.profiler import ProfilerActivity, profile
+
+    if setting is None:
+        monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL", raising=False)
+    else:
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", setting)
+
+    def kernel_names(fn):
+        with profile(activities=[ProfilerActivity.CUDA]) as prof:
+            fn()
+            torch.cuda.synchronize()
+        return " ".join(ev.name for ev in prof.events() if ev.device_type == torch.autograd.DeviceType.CUDA)
+
+    for b, h, fwd_term, bwd_term in ((1, 1024, False, False), (3, 512, False, True), (8, 1024, True, True)):
+        image, disp = random_render_inputs(b, 3, h, 64, seed=b, device="cuda")
+        out = kernel(image, disp, 1.0, 4)
+        g, gd = torch.rand_like(image), torch.rand_like(disp)
+        fwd = kernel_names(lambda: kernel(image, disp, 1.0, 4))
+        bwd = kernel_names(lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, 4))
+        assert ("fill_list_levels_kernel" in fwd) == fwd_term and ("fill_pixel_pass_kernel" in fwd) != fwd_term, fwd
+        assert ("fill_backward_term_list_kernel" in bwd) == bwd_term, bwd
+        assert ("::fill_backward_kernel<" in bwd) != bwd_term, bwd
+
+
+@pytest.mark.cuda
 def test_cuda_fill_mode_unknown_is_an_error(monkeypatch):
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "tiles")
-    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile, group, term or band"):
+    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term or band"):
         kernel(image, disp, 1.0, 4)
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "band")
     for rows in ("0", "257", "8x"):

@@ -19,7 +19,10 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 }
 
 // PSEUDOSTEREO_CUDA_FILL selects the hole-filling kernels; all compute the same bits (tests/test_render.py):
-//   pixel (default): one launch per pass, one pixel per thread, early exits;
+//   auto (default, also when unset): per direction, the variant measured fastest for the batch's rows
+//          (B * H; cuda_fill_mode below): term where rows reach kAutoTermRowsForward (forward) or
+//          kAutoTermRowsBackward (backward), pixel below;
+//   pixel: one launch per pass, one pixel per thread, early exits;
 //   bits:  all passes of a 16x64 tile in one block, on bit masks, touching only fillable holes
 //          (fill_bits.cuh), for fill_iters <= 8 (larger fill_iters use the pixel kernels);
 //   tile:  all passes of a 32x32 tile in one block, in shared memory (fill_tiles.cuh), for fill_iters <= 8
@@ -27,28 +30,33 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //   group: one launch per pass, each thread scans 16 pixels (the first CUDA kernels);
 //   term:  the passes, forward and backward, on per-row hole lists, one warp per row, with the levels computed
 //          first (separable), so each pass works only at its own level's pixels; the backward passes in term form
-//          (render_common.h's fill_backward_term), each term computed once (2026-12-15/17/18; bitwise equal to
-//          the CPU kernel in the host emulation, not yet run on a GPU);
+//          (render_common.h's fill_backward_term), each term computed once;
 //   band:  the term splat and row lists, then one launch for all forward passes and one for all backward passes
 //          with the gather, a block per band of rows that redoes its halo rows' holes in scratch of its own
 //          (fill_band.cuh), for fill_iters <= 8 (larger fill_iters use the term passes);
-//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: band_launch's choice) (2026-12-18; bitwise
-//          equal to the CPU kernel in the host emulation, not yet run on a GPU).
-// On one H100 the pixel kernels have the fastest forward at every benchmark shape, and the pixel, group and tile
-// backwards are within 3 % at the training size; both versions of the bits kernels (H100, H200) were slower
-// than pixel except for the backward at 16x3x1024x2048, bound by instructions and barriers, not memory
-// (docs/benchmarks.md). Read at every call, so tests can switch it.
+//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: band_launch's choice).
+// The forward and the backward choose on their own: the backward reads only the hole and valid masks, so any
+// forward pairs with any backward. Timings per variant and shape: docs/benchmarks.md. Read at every call, so
+// tests and benchmarks can switch it.
 enum class FillMode { kGroup, kPixel, kTile, kBits, kTerm, kBand };
 
-inline FillMode cuda_fill_mode() {
+// auto's thresholds on B * H, from the H200 run of 2026-12-19 (docs/benchmarks.md, "term and band on a GPU"):
+// term's passes run one warp per row, so they need many rows to fill the GPU, and then skip the landed pixels
+// that pixel's passes visit.
+constexpr int64_t kAutoTermRowsForward = 8192;
+constexpr int64_t kAutoTermRowsBackward = 1536;
+
+inline FillMode cuda_fill_mode(int64_t rows, bool backward) {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
-  if (v == nullptr || *v == '\0' || std::strcmp(v, "pixel") == 0) return FillMode::kPixel;
+  if (v == nullptr || *v == '\0' || std::strcmp(v, "auto") == 0)
+    return rows >= (backward ? kAutoTermRowsBackward : kAutoTermRowsForward) ? FillMode::kTerm : FillMode::kPixel;
+  if (std::strcmp(v, "pixel") == 0) return FillMode::kPixel;
   if (std::strcmp(v, "tile") == 0) return FillMode::kTile;
   if (std::strcmp(v, "group") == 0) return FillMode::kGroup;
   if (std::strcmp(v, "bits") == 0) return FillMode::kBits;
   if (std::strcmp(v, "term") == 0) return FillMode::kTerm;
   if (std::strcmp(v, "band") == 0) return FillMode::kBand;
-  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be pixel, bits, tile, group, term or band, got '", v, "'");
+  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term or band, got '", v, "'");
 }
 
 // PSEUDOSTEREO_CUDA_BAND_ROWS: the own rows of one band of the band fill, 1 to 256; unset or empty for

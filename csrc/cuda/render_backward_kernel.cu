@@ -149,7 +149,7 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   if (N == 0) return {gimg, gdisp};
   const int F = effective_fill_iters(fill_iters, H, W);
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
-  const FillMode mode = cuda_fill_mode();
+  const FillMode mode = cuda_fill_mode(B * H, true);
   // tile and bits modes: one kernel for all passes (F <= kTileMaxFill, kBitsMaxFill) and a row gather;
   // otherwise levels, F passes and a pixel gather
   const bool tiles = (mode == FillMode::kTile && F <= kTileMaxFill) || (mode == FillMode::kBits && F <= kBitsMaxFill);

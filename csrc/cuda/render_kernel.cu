@@ -7,12 +7,14 @@
 //      disparity), writes hole/valid and the initial level map (0 landed, kUnfilled hole). No global atomics,
 //      no memset.
 //   2. the hole filling, one of six variants (PSEUDOSTEREO_CUDA_FILL, launch.cuh; bitwise the same):
-//      fill_pixel_pass_kernel (default) or fill_pass_kernel, one launch per pass k = 1..F: an unfilled pixel
-//      with a neighbour of level < k takes their mean and becomes level k. The level map is updated in place:
-//      a neighbour written in the same pass reads as kUnfilled or k, never < k, so the result does not depend
-//      on timing. The last pass copies the source into pixels that are still unfilled.
-//      With PSEUDOSTEREO_CUDA_FILL=term, the fill works as the CPU kernel's, levels first (hole_lists.cuh): the
-//      splat also lists each row's holes, writes their row distances and starts them as their source pixels;
+//      fill_pixel_pass_kernel (pixel; auto's choice below its row threshold) or fill_pass_kernel, one launch per
+//      pass k = 1..F: an unfilled pixel with a neighbour of level < k takes their mean and becomes level k. The
+//      level map is updated in place: a neighbour written in the same pass reads as kUnfilled or k, never < k,
+//      so the result does not depend on timing. The last pass copies the source into pixels that are still
+//      unfilled.
+//      With PSEUDOSTEREO_CUDA_FILL=term (auto's choice from its row threshold), the fill works as the CPU
+//      kernel's, levels first (hole_lists.cuh): the splat also lists each row's holes, writes their row
+//      distances and starts them as their source pixels;
 //      fill_list_levels_kernel gives the listed holes their levels and fills level 1, and fill_list_pass_kernel
 //      fills level k = 2..F, one warp per row on the lists only.
 //      With PSEUDOSTEREO_CUDA_FILL=band, the same splat, then fill_band_kernel (fill_band.cuh) does every pass in
@@ -120,7 +122,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   const int64_t N = B * H * W;
   if (N == 0) return {out, rdisp, hole, valid};
   const int F = effective_fill_iters(fill_iters, H, W);
-  const FillMode mode = cuda_fill_mode();
+  const FillMode mode = cuda_fill_mode(B * H, false);
   const bool tiles = mode == FillMode::kTile && F <= kTileMaxFill;  // the tiles read the hole mask, no level map
   const bool bits = mode == FillMode::kBits && F >= 1 && F <= kBitsMaxFill;  // so do the bits kernels
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();

@@ -1,0 +1,115 @@
+"""The CUDA fill variants against each other over a sweep of shapes, in one process: which one to choose where.
+
+    python benchmarks/sweep_fill.py                                   # pixel, term, auto on the default shapes
+    python benchmarks/sweep_fill.py --modes pixel term band --shapes 8x3x256x512 2x3x375x1242 --json out.json
+
+For each shape, each PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) is timed on the same inputs, the
+variants interleaved over --rounds rounds so that a change of the machine's speed shows in all of them alike:
+forward and backward medians of CUDA-graph replays (bench_render.py's timing), then the median over the rounds.
+Prints a table per direction with the rows (B * H) that auto's thresholds read, each variant's time and its
+ratio to the first variant (the baseline, pixel by default), and the fastest. bench_render.py stays the
+benchmark against the reference; this is the tool that sets auto's thresholds.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench_render import fmt_t, time_cuda_graph  # noqa: E402
+
+import pseudostereo  # noqa: E402,F401
+from pseudostereo.testing import random_render_inputs  # noqa: E402
+
+DEFAULT_SHAPES = ["1x3x256x512", "2x3x256x512", "4x3x256x512", "8x3x256x512", "16x3x256x512", "32x3x256x512",
+                  "1x3x375x1242", "2x3x375x1242", "4x3x375x1242", "8x3x375x1242", "2x3x1024x2048",
+                  "4x3x1024x2048", "16x3x1024x2048"]
+
+
+def parse_shape(text):
+    try:
+        shape = tuple(int(v) for v in text.lower().split("x"))
+    except ValueError:
+        shape = ()
+    if len(shape) != 4 or min(shape) < 1:
+        raise argparse.ArgumentTypeError(f"expected BxCxHxW with positive sizes, got '{text}'")
+    return shape
+
+
+def time_mode(mode, fwd_fns, bwd_fns):
+    os.environ["PSEUDOSTEREO_CUDA_FILL"] = mode  # read by the op at every call, so also at graph capture
+    return time_cuda_graph(fwd_fns), time_cuda_graph(bwd_fns)
+
+
+def sweep_shape(shape, modes, fill_iters, rounds, sets=4):
+    b, c, h, w = shape
+    inputs = [random_render_inputs(b, c, h, w, seed=s, device="cuda") for s in range(sets)]
+    grads = [(torch.rand_like(i), torch.rand_like(d)) for i, d in inputs]
+    outs = [torch.ops.pseudostereo.render(i, d, 1.0, fill_iters) for i, d in inputs]  # masks: any variant's bits
+    fwd_fns = [lambda i=i, d=d: torch.ops.pseudostereo.render(i, d, 1.0, fill_iters) for i, d in inputs]
+    bwd_fns = [lambda g=g, o=o, d=d: torch.ops.pseudostereo.render_backward(g[0], g[1], d, o[2], o[3], 1.0, fill_iters)
+               for g, o, (_, d) in zip(grads, outs, inputs)]
+    times = {m: ([], []) for m in modes}
+    for _ in range(rounds):
+        for m in modes:
+            f, bw = time_mode(m, fwd_fns, bwd_fns)
+            times[m][0].append(f)
+            times[m][1].append(bw)
+    return {m: (statistics.median(f), statistics.median(bw)) for m, (f, bw) in times.items()}
+
+
+def print_table(direction, results, modes):
+    col = 22
+    print(f"\n### {direction}")
+    print(f"| {'shape':<16} | {'rows':>6} | " + " | ".join(f"{m:>{col}}" for m in modes) + f" | {'fastest':>8} |")
+    print("|" + "|".join(["-" * 18, "-" * 8] + ["-" * (col + 2)] * len(modes) + ["-" * 10]) + "|")
+    k = 0 if direction == "forward" else 1
+    for r in results:
+        t = {m: r["times"][m][k] for m in modes}
+        base = t[modes[0]]
+        cells = [f"{fmt_t(t[m]).strip()} ({t[m] / base:4.2f}x)" for m in modes]
+        print(f"| {r['shape']:<16} | {r['rows']:>6} | " + " | ".join(f"{c:>{col}}" for c in cells)
+              + f" | {min(modes, key=t.get):>8} |")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--modes", nargs="+", default=["pixel", "term", "auto"],
+                   help="PSEUDOSTEREO_CUDA_FILL variants; the first is the baseline of the ratios")
+    p.add_argument("--shapes", nargs="+", type=parse_shape, default=[parse_shape(s) for s in DEFAULT_SHAPES])
+    p.add_argument("--fill-iters", type=int, default=4)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args(argv)
+    if not torch.cuda.is_available():
+        sys.exit("sweep_fill.py needs a CUDA device")
+    if not pseudostereo.ops.extension_has_cuda():
+        sys.exit("pseudostereo._C has no CUDA kernels; see README")
+    if args.rounds < 1:
+        sys.exit(f"--rounds must be at least 1, got {args.rounds}")
+    card = torch.cuda.get_device_name(0)
+    print(f"## {card} | torch {torch.__version__} | CUDA {torch.version.cuda} | fill_iters={args.fill_iters} | "
+          f"median of {args.rounds} interleaved rounds of CUDA-graph replays")
+    results = []
+    for shape in args.shapes:
+        times = sweep_shape(shape, args.modes, args.fill_iters, args.rounds)
+        results.append(dict(shape="x".join(map(str, shape)), rows=shape[0] * shape[2], times=times))
+    for direction in ("forward", "backward"):
+        print_table(direction, results, args.modes)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(dict(card=card, torch=torch.__version__, cuda=torch.version.cuda,
+                                             fill_iters=args.fill_iters, rounds=args.rounds, results=results),
+                                        indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
