@@ -6,9 +6,10 @@
 For each shape, each PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) is timed on the same inputs, the
 variants interleaved over --rounds rounds so that a change of the machine's speed shows in all of them alike:
 forward and backward medians of CUDA-graph replays (bench_render.py's timing), then the median over the rounds.
-Prints a table per direction with the rows (B * H) that auto's thresholds read, each variant's time and its
-ratio to the first variant (the baseline, pixel by default), and the fastest. bench_render.py stays the
-benchmark against the reference; this is the tool that sets auto's thresholds.
+Prints a line per shape as soon as it is timed, then a table per direction with the rows (B * H) that auto's
+thresholds read, each variant's time and its ratio to the first variant (the baseline, pixel by default), and
+the fastest. bench_render.py stays the benchmark against the reference; this is the tool that sets auto's
+thresholds.
 """
 from __future__ import annotations
 
@@ -28,9 +29,9 @@ from bench_render import fmt_t, time_cuda_graph  # noqa: E402
 import pseudostereo  # noqa: E402,F401
 from pseudostereo.testing import random_render_inputs  # noqa: E402
 
-DEFAULT_SHAPES = ["1x3x256x512", "2x3x256x512", "4x3x256x512", "8x3x256x512", "16x3x256x512", "32x3x256x512",
-                  "1x3x375x1242", "2x3x375x1242", "4x3x375x1242", "8x3x375x1242", "2x3x1024x2048",
-                  "4x3x1024x2048", "16x3x1024x2048"]
+DEFAULT_SHAPES = ["8x3x256x512", "2x3x375x1242", "16x3x1024x2048",  # bench_render.py's, first
+                  "4x3x256x512", "6x3x256x512", "16x3x256x512", "4x3x375x1242", "8x3x375x1242", "2x3x1024x2048",
+                  "4x3x1024x2048", "1x3x256x512", "32x3x256x512"]
 
 
 def parse_shape(text):
@@ -98,16 +99,18 @@ def main(argv=None):
     print(f"## {card} | torch {torch.__version__} | CUDA {torch.version.cuda} | fill_iters={args.fill_iters} | "
           f"median of {args.rounds} interleaved rounds of CUDA-graph replays")
     results = []
-    for shape in args.shapes:
+    for shape in args.shapes:  # each shape's line and the JSON as soon as it is timed: a run cut short keeps them
         times = sweep_shape(shape, args.modes, args.fill_iters, args.rounds)
         results.append(dict(shape="x".join(map(str, shape)), rows=shape[0] * shape[2], times=times))
+        print(f"{results[-1]['shape']} rows {results[-1]['rows']}: "
+              + ", ".join(f"{m} {fmt_t(f).strip()} / {fmt_t(b).strip()}" for m, (f, b) in times.items()), flush=True)
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(dict(card=card, torch=torch.__version__, cuda=torch.version.cuda,
+                                                 fill_iters=args.fill_iters, rounds=args.rounds, results=results),
+                                            indent=2))
     for direction in ("forward", "backward"):
         print_table(direction, results, args.modes)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(dict(card=card, torch=torch.__version__, cuda=torch.version.cuda,
-                                             fill_iters=args.fill_iters, rounds=args.rounds, results=results),
-                                        indent=2))
     return 0
 
 
