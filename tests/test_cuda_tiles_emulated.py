@@ -72,6 +72,31 @@ def harness(tmp_path_factory):
             os.environ["LD_PRELOAD"] = preload
 
 
+@pytest.mark.parametrize("setting", [None, "", "auto"])
+def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
+    """The CUDA default, auto, picks term from kAutoTermRowsBackward = 1536 rows (B * H) in the backward and from
+    kAutoTermRowsForward = 8192 in the forward, pixel below; launch.cuh's own function, compiled for the host."""
+    if setting is None:
+        monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL", raising=False)
+    else:
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", setting)
+    for rows, fwd, bwd in ((1, "pixel", "pixel"), (750, "pixel", "pixel"), (1535, "pixel", "pixel"),
+                           (1536, "pixel", "term"), (2048, "pixel", "term"), (8191, "pixel", "term"),
+                           (8192, "term", "term"), (16384, "term", "term"), (1 << 40, "term", "term")):
+        assert (harness.fill_mode(rows, False), harness.fill_mode(rows, True)) == (fwd, bwd), rows
+
+
+def test_fill_mode_named_variants_and_unknown(harness, monkeypatch):
+    for mode in ("pixel", "bits", "tile", "group", "term", "band"):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", mode)
+        assert {harness.fill_mode(rows, bwd) for rows in (1, 2048, 1 << 20) for bwd in (False, True)} == {mode}
+    for bad in ("tiles", "Auto", "pixel "):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", bad)
+        with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term "
+                                               f"or band, got '{bad}'"):
+            harness.fill_mode(2048, True)
+
+
 def assert_bitwise(a, b, name):
     assert a.dtype == b.dtype and a.shape == b.shape, name
     assert torch.equal(a.isnan(), b.isnan()), f"{name}: NaNs differ"

@@ -366,7 +366,22 @@ std::vector<at::Tensor> bwd_band(at::Tensor grad, at::Tensor grad_d, at::Tensor 
   return {gimg, gdisp};
 }
 
+// The fill variant launch.cuh's cuda_fill_mode picks for a batch of `rows` rows (B * H), by name: the choice the
+// CUDA kernels make at every call, from PSEUDOSTEREO_CUDA_FILL.
+std::string fill_mode(int64_t rows, bool backward) {
+  switch (cuda_fill_mode(rows, backward)) {
+    case FillMode::kGroup: return "group";
+    case FillMode::kPixel: return "pixel";
+    case FillMode::kTile: return "tile";
+    case FillMode::kBits: return "bits";
+    case FillMode::kTerm: return "term";
+    case FillMode::kBand: return "band";
+  }
+  return "?";
+}
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  m.def("fill_mode", &fill_mode);
   m.def("fwd", &fwd);
   m.def("bwd", &bwd);
   m.def("bwd_term", &bwd_term);
