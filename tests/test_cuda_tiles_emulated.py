@@ -86,10 +86,17 @@ def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
         assert (harness.fill_mode(rows, False), harness.fill_mode(rows, True)) == (fwd, bwd), rows
 
 
-def test_fill_mode_named_variants_and_unknown(harness, monkeypatch):
+def test_fill_mode_named_variants(harness, monkeypatch):
     for mode in ("pixel", "bits", "tile", "group", "term", "band"):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", mode)
         assert {harness.fill_mode(rows, bwd) for rows in (1, 2048, 1 << 20) for bwd in (False, True)} == {mode}
+
+
+def test_fill_mode_unknown_is_an_error(harness, monkeypatch):
+    if os.environ.get("PSEUDOSTEREO_EMULATION_SANITIZER") == "address":
+        # AddressSanitizer preloaded into Python aborts on any C++ throw: its __cxa_throw interceptor finds no real
+        # symbol, as libstdc++ loads after it ("CHECK failed: ... real___cxa_throw"); not a finding of the check
+        pytest.skip("a C++ throw aborts under the preloaded AddressSanitizer runtime")
     for bad in ("tiles", "Auto", "pixel "):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", bad)
         with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term "
