@@ -105,6 +105,19 @@ def copy_bandwidth(device):
     return 2 * n * 4 / t / 1e9
 
 
+def kernel_fns(inputs, fill_iters):
+    """One forward and one backward call of the op per input set (the sets rotate in the CUDA-graph timing); the
+    backward's masks come from a forward call made here."""
+    outs = [torch.ops.pseudostereo.render(i, d, 1.0, fill_iters) for i, d in inputs]
+    grads = [(torch.rand_like(i), torch.rand_like(d)) for i, d in inputs]
+    fwd_fns = [lambda i=i, d=d: torch.ops.pseudostereo.render(i, d, 1.0, fill_iters) for i, d in inputs]
+    bwd_fns = [
+        lambda g=g, o=o, d=d: torch.ops.pseudostereo.render_backward(g[0], g[1], d, o[2], o[3], 1.0, fill_iters)
+        for g, o, (_, d) in zip(grads, outs, inputs)
+    ]
+    return fwd_fns, bwd_fns
+
+
 def bench_shape(device, shape, fill_iters, sets, iters):
     b, c, h, w = shape
     inputs = [random_render_inputs(b, c, h, w, seed=s, device=device) for s in range(sets)]
@@ -132,13 +145,7 @@ def bench_shape(device, shape, fill_iters, sets, iters):
     rows.append(dict(shape=shape, impl="reference", fwd=t_ref_f, bwd=t_ref_b, fwd_eager=t_ref_f, bwd_eager=t_ref_b))
 
     # kernel
-    outs = [torch.ops.pseudostereo.render(i, d, 1.0, fill_iters) for i, d in inputs]
-    grads = [(torch.rand_like(i), torch.rand_like(d)) for i, d in inputs]
-    fwd_fns = [lambda i=i, d=d: torch.ops.pseudostereo.render(i, d, 1.0, fill_iters) for i, d in inputs]
-    bwd_fns = [
-        lambda g=g, o=o, d=d: torch.ops.pseudostereo.render_backward(g[0], g[1], d, o[2], o[3], 1.0, fill_iters)
-        for g, o, (_, d) in zip(grads, outs, inputs)
-    ]
+    fwd_fns, bwd_fns = kernel_fns(inputs, fill_iters)
     if device == "cuda":
         t_f_eager = time_cuda_events(fwd_fns[0], 5, iters)
         t_b_eager = time_cuda_events(bwd_fns[0], 5, iters)

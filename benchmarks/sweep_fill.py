@@ -24,7 +24,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_render import fmt_t, time_cuda_graph  # noqa: E402
+from bench_render import fmt_t, kernel_fns, time_cuda_graph  # noqa: E402
 
 import pseudostereo  # noqa: E402,F401
 from pseudostereo.testing import random_render_inputs  # noqa: E402
@@ -52,11 +52,7 @@ def time_mode(mode, fwd_fns, bwd_fns):
 def sweep_shape(shape, modes, fill_iters, rounds, sets=4):
     b, c, h, w = shape
     inputs = [random_render_inputs(b, c, h, w, seed=s, device="cuda") for s in range(sets)]
-    grads = [(torch.rand_like(i), torch.rand_like(d)) for i, d in inputs]
-    outs = [torch.ops.pseudostereo.render(i, d, 1.0, fill_iters) for i, d in inputs]  # masks: any variant's bits
-    fwd_fns = [lambda i=i, d=d: torch.ops.pseudostereo.render(i, d, 1.0, fill_iters) for i, d in inputs]
-    bwd_fns = [lambda g=g, o=o, d=d: torch.ops.pseudostereo.render_backward(g[0], g[1], d, o[2], o[3], 1.0, fill_iters)
-               for g, o, (_, d) in zip(grads, outs, inputs)]
+    fwd_fns, bwd_fns = kernel_fns(inputs, fill_iters)  # the backward's masks: any variant's, all the same bits
     times = {m: ([], []) for m in modes}
     for _ in range(rounds):
         for m in modes:
