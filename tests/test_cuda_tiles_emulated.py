@@ -90,6 +90,10 @@ def test_fill_mode_named_variants(harness, monkeypatch):
     for mode in ("pixel", "bits", "tile", "group", "term", "band"):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", mode)
         assert {harness.fill_mode(rows, bwd) for rows in (1, 2048, 1 << 20) for bwd in (False, True)} == {mode}
+    # fused is a forward only; its backward is auto's
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "fused")
+    for rows, bwd in ((1, "pixel"), (1535, "pixel"), (1536, "term"), (1 << 20, "term")):
+        assert (harness.fill_mode(rows, False), harness.fill_mode(rows, True)) == ("fused", bwd), rows
 
 
 def test_fill_mode_unknown_is_an_error(harness, monkeypatch):
@@ -99,8 +103,8 @@ def test_fill_mode_unknown_is_an_error(harness, monkeypatch):
         pytest.skip("a C++ throw aborts under the preloaded AddressSanitizer runtime")
     for bad in ("tiles", "Auto", "pixel "):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", bad)
-        with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term "
-                                               f"or band, got '{bad}'"):
+        with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, "
+                                               f"band or fused, got '{bad}'"):
             harness.fill_mode(2048, True)
 
 
@@ -166,6 +170,19 @@ def test_emulated_band_forward_matches_cpu_kernel(harness, case, rows):
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
     assert_forward_bitwise(harness.fwd_band(image, disp, baseline, fill_iters, case % 2 == 1, rows), ref)
+
+
+@pytest.mark.parametrize("rows", [0, 1, 3, 8])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_fused_forward_matches_cpu_kernel(harness, case, rows):
+    """The fused forward (fused_forward.cuh: the splat and every pass in one launch, each band splatting its F
+    halo rows again and filling their holes in its own scratch) bitwise against the CPU kernel, with bands of 1, 3
+    and 8 own rows and fused_launch's choice (0), so halos cross the image's edges and other bands' rows. Its
+    outputs start as NaN, so an entry it leaves unwritten fails."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
 
 
 @pytest.mark.parametrize("rows", [0, 1, 3, 8])

@@ -450,7 +450,7 @@ CUDA_FILL_CASES = [  # (shape, kind, baseline, fill_iters, dtype)
 
 
 @pytest.mark.cuda
-@pytest.mark.parametrize("mode", ["auto", "pixel", "bits", "tile", "term", "band"])
+@pytest.mark.parametrize("mode", ["auto", "pixel", "bits", "tile", "term", "band", "fused"])
 @pytest.mark.parametrize("case", range(len(CUDA_FILL_CASES)))
 def test_cuda_fill_modes_are_bitwise_group(case, mode, monkeypatch):
     """Every PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) computes exactly what the first per-pass
@@ -461,14 +461,16 @@ def test_cuda_fill_modes_are_bitwise_group(case, mode, monkeypatch):
 
 
 @pytest.mark.cuda
+@pytest.mark.parametrize("mode", ["band", "fused"])
 @pytest.mark.parametrize("rows", ["1", "3", "16"])
 @pytest.mark.parametrize("case", [0, 3, 6, 7, 12, 13])
-def test_cuda_band_rows_are_bitwise_group(case, rows, monkeypatch):
-    """The band fill with bands of 1, 3 and 16 own rows (PSEUDOSTEREO_CUDA_BAND_ROWS) equals group bitwise."""
+def test_cuda_band_rows_are_bitwise_group(case, rows, mode, monkeypatch):
+    """The band fill and the fused forward with bands of 1, 3 and 16 own rows (PSEUDOSTEREO_CUDA_BAND_ROWS) equal
+    group bitwise."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_BAND_ROWS", rows)
-    assert_fill_mode_is_bitwise_group(case, "band", monkeypatch)
+    assert_fill_mode_is_bitwise_group(case, mode, monkeypatch)
 
 
 def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
@@ -521,12 +523,45 @@ def test_cuda_fill_auto_switches_to_term_at_its_row_thresholds(setting, monkeypa
 
 
 @pytest.mark.cuda
+def test_cuda_fill_fused_is_one_launch_within_its_range(monkeypatch):
+    """PSEUDOSTEREO_CUDA_FILL=fused runs the whole forward as one render_fused_kernel launch, and the pixel kernels
+    where fill_iters (16 > kFusedMaxFill) or the row's shared memory (W = 16384) is beyond it; its backward is
+    auto's (term's kernels at 8 x 1024 rows)."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    from torch.profiler import ProfilerActivity, profile
+
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "fused")
+
+    def kernel_names(fn):
+        with profile(activities=[ProfilerActivity.CUDA]) as prof:
+            fn()
+            torch.cuda.synchronize()
+        return [ev.name for ev in prof.events() if ev.device_type == torch.autograd.DeviceType.CUDA]
+
+    for (b, h, w), fill_iters, fused in (((8, 1024, 64), 4, True), ((2, 64, 96), 16, False),
+                                         ((1, 7, 16384), 4, False)):
+        image, disp = random_render_inputs(b, 3, h, w, seed=b, device="cuda")
+        names = [n for n in kernel_names(lambda: kernel(image, disp, 1.0, fill_iters)) if "pseudostereo" in n]
+        if fused:
+            assert len(names) == 1 and "render_fused_kernel" in names[0], names
+        else:
+            assert not any("render_fused_kernel" in n for n in names) and any("fill_pixel_pass" in n for n in names)
+    image, disp = random_render_inputs(8, 3, 1024, 64, seed=8, device="cuda")
+    out = kernel(image, disp, 1.0, 4)
+    g, gd = torch.rand_like(image), torch.rand_like(disp)
+    bwd = kernel_names(lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, 4))
+    assert any("fill_backward_term_list_kernel" in n for n in bwd), bwd
+
+
+@pytest.mark.cuda
 def test_cuda_fill_mode_unknown_is_an_error(monkeypatch):
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "tiles")
-    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term or band"):
+    with pytest.raises(RuntimeError,
+                       match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, band or fused"):
         kernel(image, disp, 1.0, 4)
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "band")
     for rows in ("0", "257", "8x"):

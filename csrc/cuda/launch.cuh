@@ -34,11 +34,15 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //   band:  the term splat and row lists, then one launch for all forward passes and one for all backward passes
 //          with the gather, a block per band of rows that redoes its halo rows' holes in scratch of its own
 //          (fill_band.cuh), for fill_iters <= 8 (larger fill_iters use the term passes);
-//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: band_launch's choice).
+//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: band_launch's choice);
+//   fused: the forward only: the splat and all passes in one launch, a block per band of rows that splats its halo
+//          rows again (fused_forward.cuh), for fill_iters <= 8 and W <= 65535 (else the pixel kernels);
+//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: fused_launch's choice). The backward runs
+//          auto's choice.
 // The forward and the backward choose on their own: the backward reads only the hole and valid masks, so any
 // forward pairs with any backward. Timings per variant and shape: docs/benchmarks.md. Read at every call, so
 // tests and benchmarks can switch it.
-enum class FillMode { kGroup, kPixel, kTile, kBits, kTerm, kBand };
+enum class FillMode { kGroup, kPixel, kTile, kBits, kTerm, kBand, kFused };
 
 // auto's thresholds on B * H, from the H200 run of 2026-12-19 (docs/benchmarks.md, "term and band on a GPU"):
 // term's passes run one warp per row, so they need many rows to fill the GPU, and then skip the landed pixels
@@ -48,7 +52,9 @@ constexpr int64_t kAutoTermRowsBackward = 1536;
 
 inline FillMode cuda_fill_mode(int64_t rows, bool backward) {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
-  if (v == nullptr || *v == '\0' || std::strcmp(v, "auto") == 0)
+  const bool fused = v != nullptr && std::strcmp(v, "fused") == 0;
+  if (fused && !backward) return FillMode::kFused;
+  if (v == nullptr || *v == '\0' || std::strcmp(v, "auto") == 0 || fused)
     return rows >= (backward ? kAutoTermRowsBackward : kAutoTermRowsForward) ? FillMode::kTerm : FillMode::kPixel;
   if (std::strcmp(v, "pixel") == 0) return FillMode::kPixel;
   if (std::strcmp(v, "tile") == 0) return FillMode::kTile;
@@ -56,7 +62,8 @@ inline FillMode cuda_fill_mode(int64_t rows, bool backward) {
   if (std::strcmp(v, "bits") == 0) return FillMode::kBits;
   if (std::strcmp(v, "term") == 0) return FillMode::kTerm;
   if (std::strcmp(v, "band") == 0) return FillMode::kBand;
-  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term or band, got '", v, "'");
+  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, band or fused, got '", v,
+              "'");
 }
 
 // PSEUDOSTEREO_CUDA_BAND_ROWS: the own rows of one band of the band fill, 1 to 256; unset or empty for

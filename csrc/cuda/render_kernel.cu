@@ -22,6 +22,8 @@
 //      fill_bits_kernel (fill_bits.cuh): all passes of a tile on bit masks, only at fillable holes; the splat
 //      then leaves the holes unwritten, as this kernel writes each of them.
 //      fill_tiles_kernel (fill_tiles.cuh): all passes of a tile in shared memory, from the hole mask.
+//   With PSEUDOSTEREO_CUDA_FILL=fused, render_fused_kernel (fused_forward.cuh) does steps 1 and 2 in one launch, a
+//   block per band of rows that splats its halo rows again.
 // The backward is in render_backward_kernel.cu (a second translation unit, so the two compile in parallel).
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
@@ -36,6 +38,7 @@
 #include "cuda/fill_band.cuh"
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "cuda/fused_forward.cuh"
 #include "cuda/hole_lists.cuh"
 #include "cuda/launch.cuh"
 #include "cuda/splat.cuh"
@@ -108,6 +111,45 @@ __global__ void fill_pixel_pass_kernel(const img_t* __restrict__ image, const di
   }
 }
 
+// PSEUDOSTEREO_CUDA_FILL=fused: the whole forward in one launch of render_fused_kernel (fused_forward.cuh), when
+// fill_iters, W and the shared memory it needs are within its range; returns false otherwise (the caller then runs
+// the pixel kernels). The grid is what fits on the GPU at once (at least one block), each block looping over
+// bands, so the halo scratch is one block's per resident block.
+bool render_fused(const at::Tensor& image, const at::Tensor& disparity, at::Tensor& out, at::Tensor& rdisp,
+                  at::Tensor& hole, at::Tensor& valid, double baseline, int F) {
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  if (F > kFusedMaxFill || W > kFusedMaxWidth) return false;
+  int smem_optin = 0, sms = 0;
+  C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, image.get_device()));
+  C10_CUDA_CHECK(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, image.get_device()));
+  const FusedLaunch L = fused_launch(B, H, W, F, cuda_band_rows(), sms);
+  if (L.smem > static_cast<size_t>(smem_optin)) return false;
+  cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "render_fused_image", [&] {
+    using img_t = scalar_t;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_fused_disp", [&] {
+      using disp_t = scalar_t;
+      auto kernel = render_fused_kernel<img_t, disp_t>;
+      if (L.smem > 48 * 1024)
+        C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize,
+                                            static_cast<int>(L.smem)));
+      int per_sm = 0;
+      C10_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kernel, kFusedThreads, L.smem));
+      const int64_t grid = std::max<int64_t>(1, std::min<int64_t>(L.bands, int64_t(std::max(per_sm, 1)) * sms));
+      const int64_t side = F > 0 ? 2 * (F - 1) : 0;
+      const at::Tensor simg = at::empty({grid * side * C * W}, image.options());
+      const at::Tensor sdisp = at::empty({grid * side * W}, disparity.options());
+      kernel<<<grid, kFusedThreads, L.smem, stream>>>(
+          image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+          hole.data_ptr<bool>(), valid.data_ptr<bool>(), simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H,
+          W, static_cast<float>(baseline), F, L.R, L.bands_per_image, L.winners_offset, L.masks_offset,
+          L.counts_offset);
+      C10_CUDA_KERNEL_LAUNCH_CHECK();
+    });
+  });
+  return true;
+}
+
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at::Tensor& image_in,
                                                                        const at::Tensor& disparity_in,
                                                                        double baseline, int64_t fill_iters) {
@@ -123,6 +165,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   if (N == 0) return {out, rdisp, hole, valid};
   const int F = effective_fill_iters(fill_iters, H, W);
   const FillMode mode = cuda_fill_mode(B * H, false);
+  if (mode == FillMode::kFused && render_fused(image, disparity, out, rdisp, hole, valid, baseline, F))
+    return {out, rdisp, hole, valid};
   const bool tiles = mode == FillMode::kTile && F <= kTileMaxFill;  // the tiles read the hole mask, no level map
   const bool bits = mode == FillMode::kBits && F >= 1 && F <= kBitsMaxFill;  // so do the bits kernels
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
@@ -227,7 +271,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
         }
         return;
       }
-      const bool per_pixel = mode != FillMode::kGroup;  // tile and bits beyond their passes: per pixel
+      const bool per_pixel = mode != FillMode::kGroup;  // tile, bits and fused beyond their range: per pixel
       for (int k = 1; k <= F; ++k) {
         if (per_pixel) {
           fill_pixel_pass_kernel<img_t, disp_t><<<blocks_for(N), kThreads, 0, stream>>>(

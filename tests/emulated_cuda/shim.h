@@ -1,4 +1,5 @@
-// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh, fill_bits.cuh, hole_lists.cuh and splat.cuh,
+// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh, fill_bits.cuh, hole_lists.cuh, splat.cuh and
+// fused_forward.cuh,
 // so that their kernels compile with g++ and run on the CPU: a kernel is called once per thread of one block (real
 // std::threads), __syncthreads is a std::barrier, a warp ballot or shuffle a barrier of its 32 threads, atomics are
 // std::atomic_ref, a block-scope __shared__ variable (PS_BLOCK_SHARED) is a function-local static, and a launch
@@ -36,6 +37,16 @@ inline std::atomic<uint32_t> emu_ballot[kEmuMaxWarps];
 inline void __syncthreads() { emu_barrier->arrive_and_wait(); }
 
 inline int __popc(uint32_t v) { return __builtin_popcount(v); }
+inline int __ffs(int v) { return __builtin_ffs(v); }
+
+// A barrier of the calling thread's warp (the kernels call it with every lane of the warp).
+inline void __syncwarp(uint32_t mask = 0xffffffffu) {
+  if (mask != 0xffffffffu) {
+    std::fprintf(stderr, "__syncwarp: only the full mask is emulated\n");
+    std::abort();
+  }
+  emu_warp_barrier[threadIdx.x / 32]->arrive_and_wait();
+}
 
 // The full-warp ballot (the kernels here call it with every lane of the warp): lane i's predicate in bit i.
 inline uint32_t __ballot_sync(uint32_t mask, int pred) {

@@ -9,6 +9,7 @@
 #include "cuda/fill_band.cuh"
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "cuda/fused_forward.cuh"
 #include "cuda/hole_lists.cuh"
 #include "cuda/splat.cuh"
 #include "render_checks.h"
@@ -19,6 +20,7 @@ alignas(16) unsigned char bits_smem[96 * 1024];    // fill_bits.cuh's fill kerne
 alignas(16) unsigned char gather_smem[48 * 1024];  // fill_bits.cuh's row gather
 alignas(16) unsigned long long smem_keys[4096];    // splat.cuh's row z-buffer (W <= 4096)
 alignas(16) unsigned char band_levels[64 * 1024];  // fill_band.cuh's level map
+alignas(16) unsigned char fused_smem[512 * 1024];  // fused_forward.cuh's z-buffers, lists and masks
 }  // namespace pseudostereo
 using namespace pseudostereo;
 
@@ -326,6 +328,43 @@ std::vector<at::Tensor> fwd_band(at::Tensor image, at::Tensor disp, double basel
   return {S.out, S.rdisp, S.hole, S.valid};
 }
 
+// The fused forward as render_kernel.cu runs it: one launch of render_fused_kernel with `rows` own rows per band
+// (fused_launch's choice for 132 SMs when 0). The outputs and the halo scratch start as NaN (the masks as true), so an entry
+// that the kernel leaves unwritten, or a read of scratch that no pass wrote, shows in the result. Returns
+// rendered, rendered_disparity, hole, valid.
+std::vector<at::Tensor> fwd_fused(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters, int64_t rows) {
+  check_render_inputs(image, disp, baseline, fill_iters);
+  image = image.contiguous();
+  disp = disp.contiguous();
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  const int F = effective_fill_iters(fill_iters, H, W);
+  TORCH_CHECK(F <= kFusedMaxFill && W <= kFusedMaxWidth, "fwd_fused: outside the fused forward's range");
+  const FusedLaunch L = fused_launch(B, H, W, F, rows, 132);
+  TORCH_CHECK(L.smem <= sizeof(fused_smem), "the fused forward needs ", L.smem, " bytes of shared memory");
+  at::Tensor out = at::full(image.sizes(), NAN, image.options());
+  at::Tensor rdisp = at::full(disp.sizes(), NAN, disp.options());
+  at::Tensor hole = at::ones(disp.sizes(), disp.options().dtype(at::kBool));
+  at::Tensor valid = at::ones(disp.sizes(), disp.options().dtype(at::kBool));
+  const int64_t side = F > 0 ? 2 * (F - 1) : 0;
+  at::Tensor simg = at::full({side * C * W}, NAN, image.options());
+  at::Tensor sdisp = at::full({side * W}, NAN, disp.options());
+  if (B * H * W == 0) return {out, rdisp, hole, valid};
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      run_block(kFusedThreads, [&] {
+        render_fused_kernel<img_t, disp_t>(image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(),
+                                           rdisp.data_ptr<disp_t>(), hole.data_ptr<bool>(), valid.data_ptr<bool>(),
+                                           simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W,
+                                           static_cast<float>(baseline), F, L.R, L.bands_per_image,
+                                           L.winners_offset, L.masks_offset, L.counts_offset);
+      });
+    });
+  });
+  return {out, rdisp, hole, valid};
+}
+
 // The band backward as render_backward_kernel.cu runs it: list_row_holes (row_list_kernel, without the level
 // map), then fill_band_backward_kernel with `rows` own rows per band (band_launch's choice for 132 SMs when 0).
 // The terms and the halo scratch start as NaN, so a read of an entry no pass wrote shows. Returns (grad_image,
@@ -376,6 +415,7 @@ std::string fill_mode(int64_t rows, bool backward) {
     case FillMode::kBits: return "bits";
     case FillMode::kTerm: return "term";
     case FillMode::kBand: return "band";
+    case FillMode::kFused: return "fused";
   }
   return "?";
 }
@@ -389,6 +429,7 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("hole_lists", &hole_lists);
   m.def("fwd_term", &fwd_term);
   m.def("fwd_band", &fwd_band);
+  m.def("fwd_fused", &fwd_fused);
   m.def("bwd_band", &bwd_band);
   m.def("splat", &splat);
 }

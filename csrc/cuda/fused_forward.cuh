@@ -1,0 +1,240 @@
+// The fused forward (PSEUDOSTEREO_CUDA_FILL=fused, launch.cuh): the splat and every pass of the hole filling in
+// one launch. The other variants run the splat (splat.cuh) and then the filling in one or more further launches;
+// at the training size each of those launches costs 10-16 us on an H100 or H200 for a few thousand holes
+// (docs/benchmarks.md), so this variant has none.
+//
+// One block per band of R own image rows (all W columns). A level-k hole takes the mean of its level-(k-1)
+// neighbours, so a hole of the band depends on pixels up to F rows away: the block also splats the F rows above
+// and below its band (its halo rows, which other bands own) once more, writing nothing of them to the outputs.
+//   1. the splat, one warp per row (its own z-buffer of W 64-bit keys in shared memory, only warp barriers): at
+//      the band's own rows it writes what splat.cuh writes (the winners' values, hole, valid), and starts each hole
+//      as its source pixel (what it keeps when no pass reaches it; 0 when fill_iters is 0); at every row it keeps
+//      the landed pixels as a bit mask (one 32-bit word per 32 columns) and, at the halo rows, each target's
+//      winning source column (16 bits), the value a landed halo pixel has;
+//   2. the levels: D_0 = landed, D_k = D_(k-1) grown by one pixel in the 8 directions (word shifts and ORs);
+//      a pixel's level is the first k with its bit in D_k (its chessboard distance to a landed pixel);
+//   3. pass k = 1..F: the level-k pixels at most F - k rows outside the band (a level-k pixel's level-(k-1)
+//      neighbours are at most one row further out) are listed in shared memory and take the mean of their
+//      level-(k-1) neighbours: the outputs at the band's own rows (written by this block in step 1 or pass
+//      k - 1), the winners' values at landed halo pixels, and scratch of this block's own at filled halo pixels.
+// The levels of halo rows are computed from the rows the block has, which may miss a landed pixel beyond them;
+// a pixel e rows outside the band is used only where its level is at most F - e, and such a level only needs
+// pixels within F rows of the band, so every level used is exact. __syncthreads separates the steps and the
+// passes, which makes a step's global and shared writes visible to the next; no value is read in the pass that
+// writes it. The sums run in neighbour order in the op's accumulation type and are stored in the value dtype,
+// as render_common.h's fill_mean does, so the result is bitwise the CPU kernel's.
+//
+// Compiles for the host too (tests/emulated_cuda), where the grid-stride band loop runs every band in one block.
+#pragma once
+
+#include <ATen/OpMathType.h>
+
+#include <algorithm>
+#include <cstddef>
+#include <cstdint>
+
+#include "cuda/fill_band.cuh"
+#include "render_common.h"
+
+namespace pseudostereo {
+
+// The fused forward serves fill_iters 0 .. kFusedMaxFill and W up to kFusedMaxWidth (16-bit source columns);
+// larger values use the pixel kernels.
+constexpr int kFusedMaxFill = 8;
+constexpr int64_t kFusedMaxWidth = 65535;
+// 8 warps; the float kernel takes 80 registers a thread (ptxas -v, sm_90), so 3 blocks share an SM (a bound of 4
+// blocks, 64 registers, spills)
+constexpr int kFusedThreads = 256;
+constexpr uint16_t kFusedNoSource = 0xffffu;
+
+// Geometry of one launch: R own rows per band, reach (= F) halo rows on each side whose splat the band redoes,
+// ext_rows = R + 2F the most rows of one band, words = ceil(W / 32) mask words per row. Shared memory, in this
+// order: the warps' z-buffers (warps x W keys), which after the splat hold the pass lists (ext_rows x W entries),
+// then the halo rows' winners (2F x W), then the masks D_0..D_F (F + 1 x ext_rows x words) and the list counts.
+struct FusedLaunch {
+  int64_t R = 0, bands_per_image = 0, bands = 0, reach = 0, ext_rows = 0, words = 0;
+  size_t keys_bytes = 0, winners_offset = 0, masks_offset = 0, counts_offset = 0, smem = 0;
+};
+
+// rows: PSEUDOSTEREO_CUDA_BAND_ROWS when set (> 0), else 8, halved (down to 2) while the launch would have fewer
+// than two bands per SM (as band_launch; more bands redo more halo rows, fewer leave SMs idle: to be timed).
+inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms) {
+  FusedLaunch L;
+  L.R = rows > 0 ? rows : 8;
+  if (rows <= 0)
+    while (L.R > 2 && B * ((H + L.R - 1) / L.R) < 2 * sms) L.R /= 2;
+  L.bands_per_image = (H + L.R - 1) / L.R;
+  L.bands = B * L.bands_per_image;
+  L.reach = F;
+  L.ext_rows = L.R + 2 * F;
+  L.words = (W + 31) / 32;
+  const size_t keys = static_cast<size_t>(kFusedThreads / 32) * W * sizeof(unsigned long long);
+  const size_t lists = static_cast<size_t>(L.ext_rows) * W * sizeof(uint32_t);
+  L.keys_bytes = std::max(keys, lists);
+  L.winners_offset = L.keys_bytes;
+  const size_t winners = static_cast<size_t>(2 * F) * W * sizeof(uint16_t);
+  L.masks_offset = (L.winners_offset + winners + 15) / 16 * 16;
+  const size_t masks = static_cast<size_t>(F + 1) * L.ext_rows * L.words * sizeof(uint32_t);
+  L.counts_offset = L.masks_offset + masks;
+  L.smem = L.counts_offset + 16 * sizeof(int);
+  return L;
+}
+
+// Bits of mask word w that are columns of the image (the last word of a row may be partial).
+PS_HD uint32_t fused_column_bits(int64_t w, int64_t W) {
+  const int64_t n = W - 32 * w;
+  return n >= 32 ? 0xffffffffu : ((1u << n) - 1u);
+}
+
+// simg: [grid, 2 (F - 1), C, W] and sdisp: [grid, 2 (F - 1), W], the filled halo values of the band a block is
+// on (Band's halo rows; only the entries of filled holes are written and read).
+template <typename img_t, typename disp_t>
+__global__ void __launch_bounds__(kFusedThreads)
+render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp, img_t* out, disp_t* rdisp,
+                    bool* __restrict__ hole, bool* __restrict__ valid, img_t* simg, disp_t* sdisp, int64_t B,
+                    int64_t C, int64_t H, int64_t W, float baseline, int F, int64_t R, int64_t bands_per_image,
+                    size_t winners_offset, size_t masks_offset, size_t counts_offset) {
+  using img_acc = at::opmath_type<img_t>;
+  using disp_acc = at::opmath_type<disp_t>;
+  extern __shared__ __align__(16) uint8_t fused_smem[];
+  unsigned long long* const all_keys = reinterpret_cast<unsigned long long*>(fused_smem);
+  uint32_t* const list = reinterpret_cast<uint32_t*>(fused_smem);  // after the splat
+  uint16_t* const winners = reinterpret_cast<uint16_t*>(fused_smem + winners_offset);
+  uint32_t* const masks = reinterpret_cast<uint32_t*>(fused_smem + masks_offset);
+  int* const counts = reinterpret_cast<int*>(fused_smem + counts_offset);
+  const int warps = blockDim.x / 32, warp = threadIdx.x / 32, lane = threadIdx.x & 31;
+  unsigned long long* const keys = all_keys + warp * W;
+  const int64_t HW = H * W, words = (W + 31) / 32;
+  for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
+    // rows [l0, l1): the band's own rows [y0, y1) and F more on each side, within the image
+    const Band band(g, bands_per_image, R, H, F, F > 0 ? F - 1 : 0);
+    const int64_t b = band.b, l0 = band.l0, n_rows = band.l1 - band.l0, plane_words = n_rows * words;
+    const img_t* const img_b = image + b * C * HW;
+    const disp_t* const disp_b = disp + b * HW;
+    // D_k of the row at index r (row l0 + r)
+    auto mask_row = [&](int k, int64_t r) { return masks + (k * n_rows + r) * words; };
+    // the halo row y's winners: rows above the band first (y0 - 1 - y), then those below (F + y - y1)
+    auto winner_row = [&](int64_t y) { return winners + (y < band.y0 ? band.y0 - 1 - y : F + y - band.y1) * W; };
+    if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
+
+    // 1. the splat, a warp per row
+    for (int64_t y = l0 + warp; y < band.l1; y += warps) {
+      const bool own = band.dist(y) == 0;
+      const disp_t* const drow = disp_b + y * W;
+      for (int64_t t = lane; t < W; t += 32) keys[t] = 0ull;
+      __syncwarp();
+      for (int64_t x = lane; x < W; x += 32) {
+        const float d = static_cast<float>(drow[x]);
+        const int64_t t = target_column(x, baseline, d, W);
+        if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d, x)));
+      }
+      __syncwarp();
+      uint32_t* const landed = mask_row(0, y - l0);
+      uint16_t* const wrow = own ? nullptr : winner_row(y);
+      for (int64_t t0 = 0; t0 < W; t0 += 32) {  // every lane runs the same iterations (the ballot's full mask)
+        const int64_t t = t0 + lane;
+        const unsigned long long key = t < W ? keys[t] : 0ull;
+        const uint32_t ballot = __ballot_sync(0xffffffffu, key != 0ull);
+        if (lane == 0) landed[t0 / 32] = ballot;
+        if (t >= W) continue;
+        const int64_t xs = key != 0ull ? key_source(key) : -1;
+        if (!own) {
+          wrow[t] = xs >= 0 ? static_cast<uint16_t>(xs) : kFusedNoSource;
+          continue;
+        }
+        const int64_t p = y * W + t;
+        hole[b * HW + p] = xs < 0;
+        // a hole starts as its source pixel (F > 0) or 0 (F = 0); a pass overwrites it when it reaches the hole
+        const int64_t from = xs >= 0 ? xs : t;
+        const bool zero = xs < 0 && F == 0;
+        rdisp[b * HW + p] = zero ? disp_t(0) : drow[from];
+        for (int64_t c = 0; c < C; ++c)
+          out[(b * C + c) * HW + p] = zero ? img_t(0) : img_b[c * HW + y * W + from];
+      }
+      if (own)
+        for (int64_t x = lane; x < W; x += 32) {
+          const float d = static_cast<float>(drow[x]);
+          const int64_t t = target_column(x, baseline, d, W);
+          valid[b * HW + y * W + x] = t >= 0 && keys[t] == static_cast<unsigned long long>(zkey(d, x));
+        }
+      __syncwarp();  // the warp's next row reuses its keys
+    }
+    __syncthreads();
+    if (F > 0) {
+      // 2. D_k = D_(k-1) grown by one pixel in the 8 directions, within the band's rows and the image's columns
+      for (int k = 1; k <= F; ++k) {
+        for (int64_t i = threadIdx.x; i < plane_words; i += blockDim.x) {
+          const int64_t r = i / words, w = i - r * words;
+          uint32_t grown = 0u;
+          for (int64_t rr = r - 1; rr <= r + 1; ++rr) {
+            if (rr < 0 || rr >= n_rows) continue;
+            const uint32_t* const row = mask_row(k - 1, rr);
+            const uint32_t c = row[w], left = w > 0 ? row[w - 1] : 0u, right = w + 1 < words ? row[w + 1] : 0u;
+            grown |= c | (c << 1) | (left >> 31) | (c >> 1) | (right << 31);
+          }
+          mask_row(k, 0)[i] = grown & fused_column_bits(w, W);
+        }
+        __syncthreads();
+      }
+      // level(r, x) == j: bit x in D_j and not in D_(j-1)
+      auto has_level = [&](int j, int64_t r, int64_t x) {
+        const int64_t w = x >> 5;
+        const uint32_t bit = 1u << (x & 31);
+        return (mask_row(j, r)[w] & bit) != 0u && (j == 0 || (mask_row(j - 1, r)[w] & bit) == 0u);
+      };
+      // 3. the passes
+      for (int k = 1; k <= F; ++k) {
+        for (int64_t i = threadIdx.x; i < plane_words; i += blockDim.x) {
+          const int64_t r = i / words, w = i - r * words;
+          if (band.dist(l0 + r) > F - k) continue;
+          uint32_t todo = mask_row(k, 0)[i] & ~mask_row(k - 1, 0)[i];
+          if (todo == 0u) continue;
+          int at = atomicAdd(counts + k, __popc(todo));
+          while (todo != 0u) {
+            const int j = __ffs(static_cast<int>(todo)) - 1;
+            todo &= todo - 1u;
+            list[at++] = static_cast<uint32_t>(r * W + 32 * w + j);
+          }
+        }
+        __syncthreads();
+        const int n = counts[k];
+        for (int j = threadIdx.x; j < n; j += blockDim.x) {
+          const int64_t r = list[j] / W, x = list[j] - r * W, y = l0 + r;
+          uint32_t m = 0u;
+          PS_UNROLL
+          for (int i = 0; i < 8; ++i) {
+            const int64_t rr = r + nb_dy(i), xx = x + nb_dx(i);
+            if (rr >= 0 && rr < n_rows && xx >= 0 && xx < W && has_level(k - 1, rr, xx)) m |= 1u << i;
+          }
+          // neighbour i's value in plane c (of C) of `own` ([B, C, H, W]) or of the halo: the winner's source
+          // pixel of `src` when landed (k = 1), the block's scratch when filled
+          auto value = [&](auto* own_v, const auto* src, auto* halo_v, int64_t planes, int64_t c, int i) {
+            const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
+            if (band.dist(yy) == 0) return own_v[((b * planes + c) * H + yy) * W + xx];
+            if (k == 1) return src[(b * planes + c) * HW + yy * W + winner_row(yy)[xx]];
+            return band.row(own_v, halo_v, blockIdx.x, planes, c, H, W, yy)[xx];
+          };
+          const img_acc ni = static_cast<img_acc>(popcount8(m));
+          for (int64_t c = 0; c < C; ++c) {
+            img_acc s = img_acc(0);
+            PS_UNROLL
+            for (int i = 0; i < 8; ++i)
+              if ((m >> i) & 1u) s += static_cast<img_acc>(value(out, image, simg, C, c, i));
+            band.row(out, simg, blockIdx.x, C, c, H, W, y)[x] = static_cast<img_t>(s / ni);
+          }
+          const disp_acc nd = static_cast<disp_acc>(popcount8(m));
+          disp_acc s = disp_acc(0);
+          PS_UNROLL
+          for (int i = 0; i < 8; ++i)
+            if ((m >> i) & 1u) s += static_cast<disp_acc>(value(rdisp, disp, sdisp, 1, 0, i));
+          band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] = static_cast<disp_t>(s / nd);
+        }
+        __syncthreads();  // the next pass reads these values and rewrites the list
+      }
+    }
+    // the next band rewrites the keys, masks and counts (without F, nothing read them after the barrier above)
+    if (F == 0) __syncthreads();
+  }
+}
+
+}  // namespace pseudostereo
