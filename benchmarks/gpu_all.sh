@@ -13,6 +13,10 @@
 #   OUT=dir bash benchmarks/gpu_all.sh auto     # the default fill: CUDA tests, benchmarks/sweep_fill.py (SWEEP_MODES,
 #                                                #   default "pixel term auto"), timings under auto and pixel,
 #                                                #   auto's profile, Nsight Compute on term
+#   OUT=dir bash benchmarks/gpu_all.sh fused    # the fused forward and the default: CUDA tests, timings under fused
+#                                                #   and auto, fused's profile and sanitizers, the sweep (SWEEP_MODES,
+#                                                #   default "pixel term fused"), fused's band heights (BAND_ROWS),
+#                                                #   Nsight Compute on the fused kernel
 #   OUT=dir bash benchmarks/gpu_all.sh band     # the band fill in a short call: its CUDA tests, its and pixel's
 #                                                #   timings, its profile, term's timings, sanitizers under band
 #   OUT=dir bash benchmarks/gpu_all.sh ncu      # Nsight Compute counters of every render kernel (one fwd + bwd)
@@ -121,6 +125,39 @@ if [[ $PHASE == auto ]]; then
     --section MemoryWorkloadAnalysis python benchmarks/profile_render.py --once
   grep -a -E "^  [a-z_]+.*\(|Duration|Compute \(SM\) Throughput|Memory Throughput|Achieved Occupancy|Warp Cycles Per Issued|Registers Per" \
     "$LOGS/ncu_term.txt" | head -80
+fi
+if [[ $PHASE == fused ]]; then
+  # the fused forward (one launch for the splat and every pass, fused_forward.cuh) beside the default, in order
+  # of priority: the CUDA suite, the timings under fused and auto, fused's profile, the sanitizers under fused, the
+  # sweep over shapes, fused with other band heights, Nsight Compute on its kernel
+  step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
+  grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
+  for mode in fused auto; do
+    step bench_render_$mode 60 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/bench_render.py --device cuda \
+      --json "$LOGS/bench_render_$mode.json"
+    tail -7 "$LOGS/bench_render_$mode.txt"
+  done
+  step profile_fused 40 env PSEUDOSTEREO_CUDA_FILL=fused python benchmarks/profile_render.py
+  cat "$LOGS/profile_fused.txt"
+  step memcheck_fused 80 env PSEUDOSTEREO_CUDA_FILL=fused compute-sanitizer --tool memcheck --error-exitcode 3 \
+    python benchmarks/sanitize_render.py
+  tail -2 "$LOGS/memcheck_fused.txt"
+  step racecheck_fused 70 env PSEUDOSTEREO_CUDA_FILL=fused compute-sanitizer --tool racecheck --error-exitcode 3 \
+    python benchmarks/sanitize_render.py
+  tail -2 "$LOGS/racecheck_fused.txt"
+  step sweep_fill 150 python benchmarks/sweep_fill.py --modes ${SWEEP_MODES:-pixel term fused} \
+    --json "$LOGS/sweep_fill.json"
+  cat "$LOGS/sweep_fill.txt"
+  for rows in ${BAND_ROWS:-2 4 8 16}; do
+    step bench_render_fused_rows$rows 45 env PSEUDOSTEREO_CUDA_FILL=fused PSEUDOSTEREO_CUDA_BAND_ROWS=$rows \
+      python benchmarks/bench_render.py --device cuda --json "$LOGS/bench_render_fused_rows$rows.json"
+    tail -7 "$LOGS/bench_render_fused_rows$rows.txt"
+  done
+  step ncu_fused 60 env PSEUDOSTEREO_CUDA_FILL=fused ncu --clock-control none --kernel-name-base function \
+    -k 'regex:render_fused' -c 1 --section SpeedOfLight --section LaunchStats --section Occupancy \
+    --section WarpStateStats --section MemoryWorkloadAnalysis python benchmarks/profile_render.py --once
+  grep -a -E "Duration|Compute \(SM\) Throughput|Memory Throughput|Achieved Occupancy|Warp Cycles Per Issued|Registers Per|Block Limit" \
+    "$LOGS/ncu_fused.txt" | head -20
 fi
 if [[ $PHASE == band ]]; then
   # the band fill in a short call: its CUDA tests, then its timings beside pixel's, its kernel profile, term's
