@@ -87,13 +87,9 @@ def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
 
 
 def test_fill_mode_named_variants(harness, monkeypatch):
-    for mode in ("pixel", "bits", "tile", "group", "term", "band"):
+    for mode in ("pixel", "bits", "tile", "group", "term", "band", "fused"):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", mode)
         assert {harness.fill_mode(rows, bwd) for rows in (1, 2048, 1 << 20) for bwd in (False, True)} == {mode}
-    # fused is a forward only; its backward is auto's
-    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "fused")
-    for rows, bwd in ((1, "pixel"), (1535, "pixel"), (1536, "term"), (1 << 20, "term")):
-        assert (harness.fill_mode(rows, False), harness.fill_mode(rows, True)) == ("fused", bwd), rows
 
 
 def test_fill_mode_unknown_is_an_error(harness, monkeypatch):
@@ -183,6 +179,16 @@ def test_emulated_fused_forward_matches_cpu_kernel(harness, case, rows):
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
     assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
+
+
+@pytest.mark.parametrize("rows", [0, 1, 3, 8])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_fused_backward_matches_cpu_kernel(harness, case, rows):
+    """The fused backward (fused_backward.cuh: the masks, the term passes and the gather in one launch, each band
+    computing the terms of holes up to F rows outside it again in its own scratch) bitwise against the CPU kernel's
+    backward, with bands of 1, 3 and 8 own rows and its own choice (0). Its gradients and scratch start as NaN."""
+    args, gref = backward_case(case)
+    assert_backward_bitwise(harness.bwd_fused(*args, rows), gref)
 
 
 @pytest.mark.parametrize("rows", [0, 1, 3, 8])

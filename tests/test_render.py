@@ -524,9 +524,9 @@ def test_cuda_fill_auto_switches_to_term_at_its_row_thresholds(setting, monkeypa
 
 @pytest.mark.cuda
 def test_cuda_fill_fused_is_one_launch_within_its_range(monkeypatch):
-    """PSEUDOSTEREO_CUDA_FILL=fused runs the whole forward as one render_fused_kernel launch, and the pixel kernels
-    where fill_iters (16 > kFusedMaxFill) or the row's shared memory (W = 16384) is beyond it; its backward is
-    auto's (term's kernels at 8 x 1024 rows)."""
+    """PSEUDOSTEREO_CUDA_FILL=fused runs the forward as one render_fused_kernel launch and the backward as one
+    render_fused_backward_kernel launch, and the pixel kernels where fill_iters (16 > kFusedMaxFill) or the
+    shared memory a band needs (W = 16384) is beyond their range."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     from torch.profiler import ProfilerActivity, profile
@@ -537,21 +537,26 @@ def test_cuda_fill_fused_is_one_launch_within_its_range(monkeypatch):
         with profile(activities=[ProfilerActivity.CUDA]) as prof:
             fn()
             torch.cuda.synchronize()
-        return [ev.name for ev in prof.events() if ev.device_type == torch.autograd.DeviceType.CUDA]
+        return [ev.name for ev in prof.events()
+                if ev.device_type == torch.autograd.DeviceType.CUDA and "pseudostereo" in ev.name]
 
-    for (b, h, w), fill_iters, fused in (((8, 1024, 64), 4, True), ((2, 64, 96), 16, False),
-                                         ((1, 7, 16384), 4, False)):
+    for (b, h, w), fill_iters, fwd_fused, bwd_fused in (((8, 1024, 64), 4, True, True),
+                                                        ((2, 64, 96), 16, False, False),
+                                                        ((1, 7, 16384), 4, False, False)):
         image, disp = random_render_inputs(b, 3, h, w, seed=b, device="cuda")
-        names = [n for n in kernel_names(lambda: kernel(image, disp, 1.0, fill_iters)) if "pseudostereo" in n]
-        if fused:
-            assert len(names) == 1 and "render_fused_kernel" in names[0], names
+        out = kernel(image, disp, 1.0, fill_iters)
+        g, gd = torch.rand_like(image), torch.rand_like(disp)
+        fwd = kernel_names(lambda: kernel(image, disp, 1.0, fill_iters))
+        bwd = kernel_names(lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0,
+                                                                         fill_iters))
+        if fwd_fused:
+            assert len(fwd) == 1 and "render_fused_kernel" in fwd[0], fwd
         else:
-            assert not any("render_fused_kernel" in n for n in names) and any("fill_pixel_pass" in n for n in names)
-    image, disp = random_render_inputs(8, 3, 1024, 64, seed=8, device="cuda")
-    out = kernel(image, disp, 1.0, 4)
-    g, gd = torch.rand_like(image), torch.rand_like(disp)
-    bwd = kernel_names(lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, 4))
-    assert any("fill_backward_term_list_kernel" in n for n in bwd), bwd
+            assert not any("render_fused" in n for n in fwd) and any("fill_pixel_pass" in n for n in fwd), fwd
+        if bwd_fused:
+            assert len(bwd) == 1 and "render_fused_backward_kernel" in bwd[0], bwd
+        else:
+            assert not any("render_fused" in n for n in bwd) and any("fill_backward_kernel" in n for n in bwd), bwd
 
 
 @pytest.mark.cuda

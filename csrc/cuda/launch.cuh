@@ -35,10 +35,10 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //          with the gather, a block per band of rows that redoes its halo rows' holes in scratch of its own
 //          (fill_band.cuh), for fill_iters <= 8 (larger fill_iters use the term passes);
 //          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: band_launch's choice);
-//   fused: the forward only: the splat and all passes in one launch, a block per band of rows that splats its halo
-//          rows again (fused_forward.cuh), for fill_iters <= 8 and W <= 65535 (else the pixel kernels);
-//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: fused_launch's choice). The backward runs
-//          auto's choice.
+//   fused: one launch a direction: the splat and all passes (fused_forward.cuh), the masks, the term passes and
+//          the gather (fused_backward.cuh), a block per band of rows that redoes its halo rows, for fill_iters <= 8
+//          (forward also W <= 65535) and what fits in shared memory (else the pixel kernels);
+//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: fused_launch's choice).
 // The forward and the backward choose on their own: the backward reads only the hole and valid masks, so any
 // forward pairs with any backward. Timings per variant and shape: docs/benchmarks.md. Read at every call, so
 // tests and benchmarks can switch it.
@@ -52,9 +52,7 @@ constexpr int64_t kAutoTermRowsBackward = 1536;
 
 inline FillMode cuda_fill_mode(int64_t rows, bool backward) {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
-  const bool fused = v != nullptr && std::strcmp(v, "fused") == 0;
-  if (fused && !backward) return FillMode::kFused;
-  if (v == nullptr || *v == '\0' || std::strcmp(v, "auto") == 0 || fused)
+  if (v == nullptr || *v == '\0' || std::strcmp(v, "auto") == 0)
     return rows >= (backward ? kAutoTermRowsBackward : kAutoTermRowsForward) ? FillMode::kTerm : FillMode::kPixel;
   if (std::strcmp(v, "pixel") == 0) return FillMode::kPixel;
   if (std::strcmp(v, "tile") == 0) return FillMode::kTile;
@@ -62,6 +60,7 @@ inline FillMode cuda_fill_mode(int64_t rows, bool backward) {
   if (std::strcmp(v, "bits") == 0) return FillMode::kBits;
   if (std::strcmp(v, "term") == 0) return FillMode::kTerm;
   if (std::strcmp(v, "band") == 0) return FillMode::kBand;
+  if (std::strcmp(v, "fused") == 0) return FillMode::kFused;
   TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, band or fused, got '", v,
               "'");
 }

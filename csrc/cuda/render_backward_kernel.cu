@@ -11,6 +11,7 @@
 // gather_backward_term_kernel sums a target's extra gradient from the terms of its level-1 neighbours; no flags.
 // With band, row_list_kernel and then fill_band_backward_kernel (fill_band.cuh): the term passes and the gather in
 // one launch, a block per band of rows.
+// With fused, render_fused_backward_kernel (fused_backward.cuh) does all of it in one launch, from the masks.
 // With PSEUDOSTEREO_CUDA_FILL=tile (launch.cuh), fill_backward_tiles_kernel replaces 1-2 and gather_rows_kernel
 // replaces 3 (fill_tiles.cuh); with bits, fill_bits_backward_kernel replaces 1-2 and gather_rows_smem_kernel 3
 // (fill_bits.cuh; gather_rows_kernel where one plane of a row does not fit 48 KB). The results are bitwise the
@@ -28,6 +29,7 @@
 #include "cuda/fill_band.cuh"
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "cuda/fused_backward.cuh"
 #include "cuda/hole_lists.cuh"
 #include "cuda/launch.cuh"
 #include "render_checks.h"
@@ -130,6 +132,49 @@ __global__ void gather_backward_kernel(const img_t* __restrict__ grad, const dis
   }
 }
 
+// PSEUDOSTEREO_CUDA_FILL=fused: the whole backward in one launch of render_fused_backward_kernel, when fill_iters
+// and its shared memory are within range; returns false otherwise (the caller then runs the pixel kernels). The
+// grid is what fits on the GPU at once, each block looping over bands with term scratch of its own.
+bool render_backward_fused(const at::Tensor& grad, const at::Tensor& grad_d, const at::Tensor& disparity,
+                           const at::Tensor& hole, const at::Tensor& valid, at::Tensor& gimg, at::Tensor& gdisp,
+                           double baseline, int F) {
+  const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
+  if (F > kFusedMaxFill) return false;
+  int smem_optin = 0, sms = 0;
+  C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, grad.get_device()));
+  C10_CUDA_CHECK(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, grad.get_device()));
+  const FusedBackwardLaunch L = fused_backward_launch(B, H, W, F, cuda_band_rows(), sms);
+  if (L.smem > static_cast<size_t>(smem_optin)) return false;
+  cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "render_backward_fused_image", [&] {
+    using img_t = scalar_t;
+    using img_acc = at::opmath_type<img_t>;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_backward_fused_disp",
+                                    [&] {
+      using disp_t = scalar_t;
+      using disp_acc = at::opmath_type<disp_t>;
+      auto kernel = render_fused_backward_kernel<img_t, disp_t>;
+      if (L.smem > 48 * 1024)
+        C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize,
+                                            static_cast<int>(L.smem)));
+      int per_sm = 0;
+      C10_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kernel, kFusedThreads, L.smem));
+      const int64_t grid = std::max<int64_t>(1, std::min<int64_t>(L.bands, int64_t(std::max(per_sm, 1)) * sms));
+      const at::Tensor st = at::empty({F > 0 ? grid * L.term_rows * C * W : 0},
+                                      grad.options().dtype(c10::CppTypeToScalarType<img_acc>::value));
+      const at::Tensor st_d = at::empty({F > 0 ? grid * L.term_rows * W : 0},
+                                        grad_d.options().dtype(c10::CppTypeToScalarType<disp_acc>::value));
+      kernel<<<grid, kFusedThreads, L.smem, stream>>>(
+          grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), disparity.data_ptr<disp_t>(), hole.data_ptr<bool>(),
+          valid.data_ptr<bool>(), st.data_ptr<img_acc>(), st_d.data_ptr<disp_acc>(), gimg.data_ptr<img_t>(),
+          gdisp.data_ptr<disp_t>(), B, C, H, W, static_cast<float>(baseline), F, L.R, L.bands_per_image,
+          L.masks_offset, L.counts_offset);
+      C10_CUDA_KERNEL_LAUNCH_CHECK();
+    });
+  });
+  return true;
+}
+
 std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_rendered_in,
                                                         const at::Tensor& grad_rdisp_in,
                                                         const at::Tensor& disparity_in, const at::Tensor& hole_in,
@@ -150,6 +195,8 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const int F = effective_fill_iters(fill_iters, H, W);
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
   const FillMode mode = cuda_fill_mode(B * H, true);
+  if (mode == FillMode::kFused && render_backward_fused(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F))
+    return {gimg, gdisp};
   // tile and bits modes: one kernel for all passes (F <= kTileMaxFill, kBitsMaxFill) and a row gather;
   // otherwise levels, F passes and a pixel gather
   const bool tiles = (mode == FillMode::kTile && F <= kTileMaxFill) || (mode == FillMode::kBits && F <= kBitsMaxFill);

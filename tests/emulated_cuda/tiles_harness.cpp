@@ -9,6 +9,7 @@
 #include "cuda/fill_band.cuh"
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "cuda/fused_backward.cuh"
 #include "cuda/fused_forward.cuh"
 #include "cuda/hole_lists.cuh"
 #include "cuda/splat.cuh"
@@ -406,6 +407,38 @@ std::vector<at::Tensor> bwd_band(at::Tensor grad, at::Tensor grad_d, at::Tensor 
   return {gimg, gdisp};
 }
 
+// The fused backward as render_backward_kernel.cu runs it: one launch of render_fused_backward_kernel with `rows`
+// own rows per band (fused_backward_launch's choice for 132 SMs when 0). The gradients and the term scratch start
+// as NaN, so an entry left unwritten, or a term read before a pass wrote it, shows in the result.
+std::vector<at::Tensor> bwd_fused(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole,
+                                  at::Tensor valid, double baseline, int64_t fill_iters, int64_t rows) {
+  const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
+  const int F = effective_fill_iters(fill_iters, H, W);
+  TORCH_CHECK(F <= kFusedMaxFill, "bwd_fused: fill_iters ", F, " is outside the fused backward's range");
+  const FusedBackwardLaunch L = fused_backward_launch(B, H, W, F, rows, 132);
+  TORCH_CHECK(L.smem <= sizeof(fused_smem), "the fused backward needs ", L.smem, " bytes of shared memory");
+  at::Tensor gimg = at::full(grad.sizes(), NAN, grad.options()), gdisp = at::full(grad_d.sizes(), NAN, grad_d.options());
+  if (B * H * W == 0) return {gimg, gdisp};
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    using ia = at::opmath_type<img_t>;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      using da = at::opmath_type<disp_t>;
+      at::Tensor st = at::full({L.term_rows * C * W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
+      at::Tensor st_d = at::full({L.term_rows * W}, NAN, grad_d.options().dtype(c10::CppTypeToScalarType<da>::value));
+      run_block(kFusedThreads, [&] {
+        render_fused_backward_kernel<img_t, disp_t>(
+            grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), disp.data_ptr<disp_t>(), hole.data_ptr<bool>(),
+            valid.data_ptr<bool>(), st.data_ptr<ia>(), st_d.data_ptr<da>(), gimg.data_ptr<img_t>(),
+            gdisp.data_ptr<disp_t>(), B, C, H, W, static_cast<float>(baseline), F, L.R, L.bands_per_image,
+            L.masks_offset, L.counts_offset);
+      });
+    });
+  });
+  return {gimg, gdisp};
+}
+
 // The fill variant launch.cuh's cuda_fill_mode picks for a batch of `rows` rows (B * H), by name: the choice the
 // CUDA kernels make at every call, from PSEUDOSTEREO_CUDA_FILL.
 std::string fill_mode(int64_t rows, bool backward) {
@@ -431,6 +464,7 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fwd_term", &fwd_term);
   m.def("fwd_band", &fwd_band);
   m.def("fwd_fused", &fwd_fused);
+  m.def("bwd_fused", &bwd_fused);
   m.def("bwd_band", &bwd_band);
   m.def("splat", &splat);
 }

@@ -1,0 +1,197 @@
+// The fused backward (PSEUDOSTEREO_CUDA_FILL=fused, launch.cuh): the transposed hole filling and the gather in one
+// launch, from the hole and valid masks alone, where the term backward takes 3 + F launches (docs/benchmarks.md).
+//
+// One block per band of R own image rows (all W columns), as the fused forward (fused_forward.cuh):
+//   1. the landed pixels of the band's rows and of 2F rows above and below, as a bit mask (one warp per row, a
+//      ballot over the hole mask), grown by one pixel per step into D_1..D_F as in the forward: a pixel's level is
+//      the first k with its bit in D_k;
+//   2. passes k = F..1: each level-k pixel at most k rows outside the band stores its term, (its gradient + the
+//      terms of its level-(k+1) neighbours) / its number of level-(k-1) neighbours (render_common.h's
+//      fill_backward_term, in the same order and arithmetic), in scratch of the block's own: a source of the band
+//      gathers the terms of its target's level-1 neighbours, up to one row out, and a level-k term sums the
+//      level-(k+1) terms around it, one row further out;
+//   3. the gather (gather_backward_term_pixel's sum) at every source pixel of the band's own rows.
+// The levels used are exact: a term at most k rows out counts neighbours at most k + 1 rows out of levels up to
+// k + 1, and such a level needs landed pixels at most 2k rows out (pixels of a smaller level, nearer); a fallback
+// (level beyond F) at the band's own rows needs F rows. __syncthreads separates the steps and the passes.
+//
+// Compiles for the host too (tests/emulated_cuda), where the grid-stride band loop runs every band in one block.
+#pragma once
+
+#include <ATen/OpMathType.h>
+
+#include <algorithm>
+#include <cstddef>
+#include <cstdint>
+#include <type_traits>
+
+#include "cuda/fill_band.cuh"
+#include "cuda/fused_forward.cuh"
+#include "render_common.h"
+
+namespace pseudostereo {
+
+// Geometry of one launch: R own rows per band; mask_rows = R + 4F the most rows of one band's masks, term_rows =
+// R + 2F the rows whose terms a band keeps (term row y at y - y0 + F), words = ceil(W / 32). Shared memory: the
+// pass lists (term_rows x W entries), then the masks D_0..D_F (F + 1 x mask_rows x words) and the list counts.
+struct FusedBackwardLaunch {
+  int64_t R = 0, bands_per_image = 0, bands = 0, mask_rows = 0, term_rows = 0, words = 0;
+  size_t masks_offset = 0, counts_offset = 0, smem = 0;
+};
+
+// rows: as fused_launch (PSEUDOSTEREO_CUDA_BAND_ROWS, else 8 halved down to 2 while fewer than two bands per SM).
+inline FusedBackwardLaunch fused_backward_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms) {
+  const FusedLaunch f = fused_launch(B, H, W, F, rows, sms);
+  FusedBackwardLaunch L;
+  L.R = f.R;
+  L.bands_per_image = f.bands_per_image;
+  L.bands = f.bands;
+  L.mask_rows = L.R + 4 * F;
+  L.term_rows = L.R + 2 * F;
+  L.words = (W + 31) / 32;
+  L.masks_offset = (static_cast<size_t>(L.term_rows) * W * sizeof(uint32_t) + 15) / 16 * 16;
+  L.counts_offset = L.masks_offset + static_cast<size_t>(F + 1) * L.mask_rows * L.words * sizeof(uint32_t);
+  L.smem = L.counts_offset + 16 * sizeof(int);
+  return L;
+}
+
+// sterm: [grid, R + 2F, C, W] and sterm_d: [grid, R + 2F, W], the terms of the band a block is on (only the
+// entries of the holes whose terms are computed are written and read).
+template <typename img_t, typename disp_t>
+__global__ void __launch_bounds__(kFusedThreads)
+render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                             const disp_t* __restrict__ disp, const bool* __restrict__ hole,
+                             const bool* __restrict__ valid, at::opmath_type<img_t>* sterm,
+                             at::opmath_type<disp_t>* sterm_d, img_t* __restrict__ gimg, disp_t* __restrict__ gdisp,
+                             int64_t B, int64_t C, int64_t H, int64_t W, float baseline, int F, int64_t R,
+                             int64_t bands_per_image, size_t masks_offset, size_t counts_offset) {
+  using img_acc = at::opmath_type<img_t>;
+  using disp_acc = at::opmath_type<disp_t>;
+  extern __shared__ __align__(16) uint8_t fused_smem[];
+  uint32_t* const list = reinterpret_cast<uint32_t*>(fused_smem);
+  uint32_t* const masks = reinterpret_cast<uint32_t*>(fused_smem + masks_offset);
+  int* const counts = reinterpret_cast<int*>(fused_smem + counts_offset);
+  const int warps = blockDim.x / 32, warp = threadIdx.x / 32, lane = threadIdx.x & 31;
+  const int64_t HW = H * W, words = (W + 31) / 32, term_rows = R + 2 * F;
+  for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
+    // mask rows [l0, l1): the band's own rows [y0, y1) and 2F more on each side, within the image
+    const Band band(g, bands_per_image, R, H, 2 * F, 0);
+    const int64_t b = band.b, l0 = band.l0, y0 = band.y0, n_rows = band.l1 - band.l0, plane_words = n_rows * words;
+    auto mask_row = [&](int k, int64_t r) { return masks + (k * n_rows + r) * words; };
+    auto has_level = [&](int j, int64_t r, int64_t x) {
+      const int64_t w = x >> 5;
+      const uint32_t bit = 1u << (x & 31);
+      return (mask_row(j, r)[w] & bit) != 0u && (j == 0 || (mask_row(j - 1, r)[w] & bit) == 0u);
+    };
+    // bit i: neighbour i of (y, x) is in the image and has level j
+    auto neighbours_at = [&](int j, int64_t y, int64_t x) {
+      uint32_t m = 0u;
+      PS_UNROLL
+      for (int i = 0; i < 8; ++i) {
+        const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
+        if (yy >= 0 && yy < H && xx >= 0 && xx < W && has_level(j, yy - l0, xx)) m |= 1u << i;
+      }
+      return m;
+    };
+    // the term of plane c (of `planes`) at (y, x), in the block's scratch
+    auto term_at = [&](auto* s, int64_t planes, int64_t c, int64_t y, int64_t x) -> auto& {
+      return s[((static_cast<int64_t>(blockIdx.x) * term_rows + (y - y0 + F)) * planes + c) * W + x];
+    };
+    if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
+    if (F > 0) {
+      // 1. the landed mask, a warp per row, then D_1..D_F
+      for (int64_t y = l0 + warp; y < band.l1; y += warps) {
+        const bool* const hrow = hole + b * HW + y * W;
+        uint32_t* const landed = mask_row(0, y - l0);
+        for (int64_t t0 = 0; t0 < W; t0 += 32) {
+          const int64_t t = t0 + lane;
+          const uint32_t ballot = __ballot_sync(0xffffffffu, t < W && !hrow[t]);
+          if (lane == 0) landed[t0 / 32] = ballot;
+        }
+      }
+      __syncthreads();
+      for (int k = 1; k <= F; ++k) {
+        for (int64_t i = threadIdx.x; i < plane_words; i += blockDim.x) {
+          const int64_t r = i / words, w = i - r * words;
+          uint32_t grown = 0u;
+          for (int64_t rr = r - 1; rr <= r + 1; ++rr) {
+            if (rr < 0 || rr >= n_rows) continue;
+            const uint32_t* const row = mask_row(k - 1, rr);
+            const uint32_t c = row[w], left = w > 0 ? row[w - 1] : 0u, right = w + 1 < words ? row[w + 1] : 0u;
+            grown |= c | (c << 1) | (left >> 31) | (c >> 1) | (right << 31);
+          }
+          mask_row(k, 0)[i] = grown & fused_column_bits(w, W);
+        }
+        __syncthreads();
+      }
+      // 2. the terms, k = F..1
+      for (int k = F; k >= 1; --k) {
+        for (int64_t i = threadIdx.x; i < plane_words; i += blockDim.x) {
+          const int64_t r = i / words, w = i - r * words;
+          if (band.dist(l0 + r) > k) continue;
+          uint32_t todo = mask_row(k, 0)[i] & ~mask_row(k - 1, 0)[i];
+          if (todo == 0u) continue;
+          int at = atomicAdd(counts + k, __popc(todo));
+          while (todo != 0u) {
+            const int j = __ffs(static_cast<int>(todo)) - 1;
+            todo &= todo - 1u;
+            list[at++] = static_cast<uint32_t>((l0 + r - (y0 - F)) * W + 32 * w + j);
+          }
+        }
+        __syncthreads();
+        const int n = counts[k];
+        for (int j = threadIdx.x; j < n; j += blockDim.x) {
+          const int64_t tr = list[j] / W, x = list[j] - tr * W, y = y0 - F + tr;
+          const uint32_t below = neighbours_at(k - 1, y, x);
+          const uint32_t above = k < F ? neighbours_at(k + 1, y, x) : 0u;
+          // fill_backward_term's arithmetic: (gradient + the neighbour sum of the terms above) x 1 / count below
+          auto term = [&](const auto* gr, auto* s, int64_t planes, int64_t c, auto zero) {
+            using acc_t = decltype(zero);
+            const acc_t wgt = acc_t(1) / static_cast<acc_t>(popcount8(below));
+            acc_t v = static_cast<acc_t>(gr[(b * planes + c) * HW + y * W + x]);
+            if (above != 0u) {
+              acc_t s_above = acc_t(0);
+              PS_UNROLL
+              for (int i = 0; i < 8; ++i)
+                if ((above >> i) & 1u) s_above += term_at(s, planes, c, y + nb_dy(i), x + nb_dx(i));
+              v += s_above;
+            }
+            term_at(s, planes, c, y, x) = v * wgt;
+          };
+          for (int64_t c = 0; c < C; ++c) term(grad, sterm, C, c, img_acc(0));
+          term(grad_d, sterm_d, 1, 0, disp_acc(0));
+        }
+        __syncthreads();  // the next pass reads these terms and rewrites the list
+      }
+    }
+    // 3. the gather at the band's own source pixels
+    const int64_t n_own = (band.y1 - y0) * W;
+    for (int64_t i = threadIdx.x; i < n_own; i += blockDim.x) {
+      const int64_t y = y0 + i / W, x = i - (i / W) * W, p = b * HW + y * W + x;
+      const int64_t t = valid[p] ? target_column(x, baseline, static_cast<float>(disp[p]), W) : -1;
+      const bool won = t >= 0;
+      const bool fallback = F > 0 && (mask_row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u;
+      const uint32_t m = won && F > 0 ? neighbours_at(1, y, t) : 0u;
+      const bool ext = m != 0u;
+      auto gather = [&](const auto* gr, auto* s, auto* dst, int64_t planes, int64_t c, auto zero) {
+        using acc_t = decltype(zero);
+        const auto* plane = gr + (b * planes + c) * HW + y * W;
+        const acc_t gq = won ? static_cast<acc_t>(plane[t]) : acc_t(0);
+        acc_t eq = acc_t(0);
+        if (ext) {
+          PS_UNROLL
+          for (int j = 0; j < 8; ++j)
+            if ((m >> j) & 1u) eq += term_at(s, planes, c, y + nb_dy(j), t + nb_dx(j));
+        }
+        const acc_t gp = fallback ? static_cast<acc_t>(plane[x]) : acc_t(0);
+        using out_t = typename std::remove_pointer<decltype(dst)>::type;
+        dst[(b * planes + c) * HW + y * W + x] = static_cast<out_t>(gather_sum(won, gq, ext, eq, fallback, gp));
+      };
+      for (int64_t c = 0; c < C; ++c) gather(grad, sterm, gimg, C, c, img_acc(0));
+      gather(grad_d, sterm_d, gdisp, 1, 0, disp_acc(0));
+    }
+    __syncthreads();  // the next band rewrites the masks, the lists and the scratch
+  }
+}
+
+}  // namespace pseudostereo
