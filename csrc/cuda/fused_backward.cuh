@@ -76,20 +76,15 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
     // mask rows [l0, l1): the band's own rows [y0, y1) and 2F more on each side, within the image
     const Band band(g, bands_per_image, R, H, 2 * F, 0);
-    const int64_t b = band.b, l0 = band.l0, y0 = band.y0, n_rows = band.l1 - band.l0, plane_words = n_rows * words;
-    auto mask_row = [&](int k, int64_t r) { return masks + (k * n_rows + r) * words; };
-    auto has_level = [&](int j, int64_t r, int64_t x) {
-      const int64_t w = x >> 5;
-      const uint32_t bit = 1u << (x & 31);
-      return (mask_row(j, r)[w] & bit) != 0u && (j == 0 || (mask_row(j - 1, r)[w] & bit) == 0u);
-    };
+    const int64_t b = band.b, l0 = band.l0, y0 = band.y0;
+    const FusedMasks D{masks, band.l1 - band.l0, words, W};  // row index r: row l0 + r
     // bit i: neighbour i of (y, x) is in the image and has level j
     auto neighbours_at = [&](int j, int64_t y, int64_t x) {
       uint32_t m = 0u;
       PS_UNROLL
       for (int i = 0; i < 8; ++i) {
         const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
-        if (yy >= 0 && yy < H && xx >= 0 && xx < W && has_level(j, yy - l0, xx)) m |= 1u << i;
+        if (yy >= 0 && yy < H && xx >= 0 && xx < W && D.has_level(j, yy - l0, xx)) m |= 1u << i;
       }
       return m;
     };
@@ -102,7 +97,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       // 1. the landed mask, a warp per row, then D_1..D_F
       for (int64_t y = l0 + warp; y < band.l1; y += warps) {
         const bool* const hrow = hole + b * HW + y * W;
-        uint32_t* const landed = mask_row(0, y - l0);
+        uint32_t* const landed = D.row(0, y - l0);
         for (int64_t t0 = 0; t0 < W; t0 += 32) {
           const int64_t t = t0 + lane;
           const uint32_t ballot = __ballot_sync(0xffffffffu, t < W && !hrow[t]);
@@ -110,35 +105,12 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         }
       }
       __syncthreads();
-      for (int k = 1; k <= F; ++k) {
-        for (int64_t i = threadIdx.x; i < plane_words; i += blockDim.x) {
-          const int64_t r = i / words, w = i - r * words;
-          uint32_t grown = 0u;
-          for (int64_t rr = r - 1; rr <= r + 1; ++rr) {
-            if (rr < 0 || rr >= n_rows) continue;
-            const uint32_t* const row = mask_row(k - 1, rr);
-            const uint32_t c = row[w], left = w > 0 ? row[w - 1] : 0u, right = w + 1 < words ? row[w + 1] : 0u;
-            grown |= c | (c << 1) | (left >> 31) | (c >> 1) | (right << 31);
-          }
-          mask_row(k, 0)[i] = grown & fused_column_bits(w, W);
-        }
-        __syncthreads();
-      }
+      D.grow(F);
       // 2. the terms, k = F..1
       for (int k = F; k >= 1; --k) {
-        for (int64_t i = threadIdx.x; i < plane_words; i += blockDim.x) {
-          const int64_t r = i / words, w = i - r * words;
-          if (band.dist(l0 + r) > k) continue;
-          uint32_t todo = mask_row(k, 0)[i] & ~mask_row(k - 1, 0)[i];
-          if (todo == 0u) continue;
-          int at = atomicAdd(counts + k, __popc(todo));
-          while (todo != 0u) {
-            const int j = __ffs(static_cast<int>(todo)) - 1;
-            todo &= todo - 1u;
-            list[at++] = static_cast<uint32_t>((l0 + r - (y0 - F)) * W + 32 * w + j);
-          }
-        }
-        __syncthreads();
+        D.list_level(
+            k, counts + k, list, [&](int64_t r) { return band.dist(l0 + r) <= k; },
+            [&](int64_t r, int64_t x) { return static_cast<uint32_t>((l0 + r - (y0 - F)) * W + x); });
         const int n = counts[k];
         for (int j = threadIdx.x; j < n; j += blockDim.x) {
           const int64_t tr = list[j] / W, x = list[j] - tr * W, y = y0 - F + tr;
@@ -170,7 +142,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       const int64_t y = y0 + i / W, x = i - (i / W) * W, p = b * HW + y * W + x;
       const int64_t t = valid[p] ? target_column(x, baseline, static_cast<float>(disp[p]), W) : -1;
       const bool won = t >= 0;
-      const bool fallback = F > 0 && (mask_row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u;
+      const bool fallback = F > 0 && (D.row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u;
       const uint32_t m = won && F > 0 ? neighbours_at(1, y, t) : 0u;
       const bool ext = m != 0u;
       auto gather = [&](const auto* gr, auto* s, auto* dst, int64_t planes, int64_t c, auto zero) {

@@ -56,15 +56,14 @@ struct FusedLaunch {
   size_t keys_bytes = 0, winners_offset = 0, masks_offset = 0, counts_offset = 0, smem = 0;
 };
 
-// rows: PSEUDOSTEREO_CUDA_BAND_ROWS when set (> 0), else 8, halved (down to 2) while the launch would have fewer
-// than two bands per SM (as band_launch; more bands redo more halo rows, fewer leave SMs idle: to be timed).
+// rows: band_launch's (PSEUDOSTEREO_CUDA_BAND_ROWS when set, else 8, halved down to 2 while the launch would have
+// fewer than two bands per SM): more bands redo more halo rows, fewer leave SMs idle (to be timed).
 inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms) {
+  const BandLaunch band = band_launch(B, H, W, F, sms, rows, false);
   FusedLaunch L;
-  L.R = rows > 0 ? rows : 8;
-  if (rows <= 0)
-    while (L.R > 2 && B * ((H + L.R - 1) / L.R) < 2 * sms) L.R /= 2;
-  L.bands_per_image = (H + L.R - 1) / L.R;
-  L.bands = B * L.bands_per_image;
+  L.R = band.R;
+  L.bands_per_image = band.bands_per_image;
+  L.bands = band.bands;
   L.reach = F;
   L.ext_rows = L.R + 2 * F;
   L.words = (W + 31) / 32;
@@ -85,6 +84,57 @@ PS_HD uint32_t fused_column_bits(int64_t w, int64_t W) {
   const int64_t n = W - 32 * w;
   return n >= 32 ? 0xffffffffu : ((1u << n) - 1u);
 }
+
+// The bit masks D_0..D_F of a band's rows in shared memory (the fused forward and backward): D_k of the row at
+// index r at row(k, r), one word per 32 columns; D_0 the landed pixels, D_k those at most k pixels from one.
+struct FusedMasks {
+  uint32_t* masks;
+  int64_t n_rows, words, W;
+  PS_HD uint32_t* row(int k, int64_t r) const { return masks + (k * n_rows + r) * words; }
+  // level(r, x) == j: bit x in D_j and not in D_(j-1)
+  PS_HD bool has_level(int j, int64_t r, int64_t x) const {
+    const int64_t w = x >> 5;
+    const uint32_t bit = 1u << (x & 31);
+    return (row(j, r)[w] & bit) != 0u && (j == 0 || (row(j - 1, r)[w] & bit) == 0u);
+  }
+  // D_1..D_F from D_0: each grown by one pixel in the 8 directions (word shifts and ORs), within the rows and the
+  // image's columns; block-wide, each step ending with a barrier
+  __device__ __forceinline__ void grow(int F) const {
+    for (int k = 1; k <= F; ++k) {
+      for (int64_t i = threadIdx.x; i < n_rows * words; i += blockDim.x) {
+        const int64_t r = i / words, w = i - r * words;
+        uint32_t grown = 0u;
+        for (int64_t rr = r - 1; rr <= r + 1; ++rr) {
+          if (rr < 0 || rr >= n_rows) continue;
+          const uint32_t* const m = row(k - 1, rr);
+          const uint32_t c = m[w], left = w > 0 ? m[w - 1] : 0u, right = w + 1 < words ? m[w + 1] : 0u;
+          grown |= c | (c << 1) | (left >> 31) | (c >> 1) | (right << 31);
+        }
+        row(k, 0)[i] = grown & fused_column_bits(w, W);
+      }
+      __syncthreads();
+    }
+  }
+  // Lists entry(r, x) for every level-k pixel of the rows r with keep(r) at list[0 .. *count) (any order; *count
+  // starts at 0), then a barrier.
+  template <typename Keep, typename Entry>
+  __device__ __forceinline__ void list_level(int k, int* count, uint32_t* list, const Keep& keep,
+                                             const Entry& entry) const {
+    for (int64_t i = threadIdx.x; i < n_rows * words; i += blockDim.x) {
+      const int64_t r = i / words, w = i - r * words;
+      if (!keep(r)) continue;
+      uint32_t todo = row(k, 0)[i] & ~row(k - 1, 0)[i];
+      if (todo == 0u) continue;
+      int at = atomicAdd(count, __popc(todo));
+      while (todo != 0u) {
+        const int j = __ffs(static_cast<int>(todo)) - 1;
+        todo &= todo - 1u;
+        list[at++] = entry(r, 32 * w + j);
+      }
+    }
+    __syncthreads();
+  }
+};
 
 // simg: [grid, 2 (F - 1), C, W] and sdisp: [grid, 2 (F - 1), W], the filled halo values of the band a block is
 // on (Band's halo rows; only the entries of filled holes are written and read).
@@ -108,11 +158,10 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
     // rows [l0, l1): the band's own rows [y0, y1) and F more on each side, within the image
     const Band band(g, bands_per_image, R, H, F, F > 0 ? F - 1 : 0);
-    const int64_t b = band.b, l0 = band.l0, n_rows = band.l1 - band.l0, plane_words = n_rows * words;
+    const int64_t b = band.b, l0 = band.l0;
     const img_t* const img_b = image + b * C * HW;
     const disp_t* const disp_b = disp + b * HW;
-    // D_k of the row at index r (row l0 + r)
-    auto mask_row = [&](int k, int64_t r) { return masks + (k * n_rows + r) * words; };
+    const FusedMasks D{masks, band.l1 - band.l0, words, W};  // row index r: row l0 + r
     // the halo row y's winners: rows above the band first (y0 - 1 - y), then those below (F + y - y1)
     auto winner_row = [&](int64_t y) { return winners + (y < band.y0 ? band.y0 - 1 - y : F + y - band.y1) * W; };
     if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
@@ -129,7 +178,7 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
         if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d, x)));
       }
       __syncwarp();
-      uint32_t* const landed = mask_row(0, y - l0);
+      uint32_t* const landed = D.row(0, y - l0);
       uint16_t* const wrow = own ? nullptr : winner_row(y);
       for (int64_t t0 = 0; t0 < W; t0 += 32) {  // every lane runs the same iterations (the ballot's full mask)
         const int64_t t = t0 + lane;
@@ -161,42 +210,13 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
     }
     __syncthreads();
     if (F > 0) {
-      // 2. D_k = D_(k-1) grown by one pixel in the 8 directions, within the band's rows and the image's columns
-      for (int k = 1; k <= F; ++k) {
-        for (int64_t i = threadIdx.x; i < plane_words; i += blockDim.x) {
-          const int64_t r = i / words, w = i - r * words;
-          uint32_t grown = 0u;
-          for (int64_t rr = r - 1; rr <= r + 1; ++rr) {
-            if (rr < 0 || rr >= n_rows) continue;
-            const uint32_t* const row = mask_row(k - 1, rr);
-            const uint32_t c = row[w], left = w > 0 ? row[w - 1] : 0u, right = w + 1 < words ? row[w + 1] : 0u;
-            grown |= c | (c << 1) | (left >> 31) | (c >> 1) | (right << 31);
-          }
-          mask_row(k, 0)[i] = grown & fused_column_bits(w, W);
-        }
-        __syncthreads();
-      }
-      // level(r, x) == j: bit x in D_j and not in D_(j-1)
-      auto has_level = [&](int j, int64_t r, int64_t x) {
-        const int64_t w = x >> 5;
-        const uint32_t bit = 1u << (x & 31);
-        return (mask_row(j, r)[w] & bit) != 0u && (j == 0 || (mask_row(j - 1, r)[w] & bit) == 0u);
-      };
+      // 2. the levels
+      D.grow(F);
       // 3. the passes
       for (int k = 1; k <= F; ++k) {
-        for (int64_t i = threadIdx.x; i < plane_words; i += blockDim.x) {
-          const int64_t r = i / words, w = i - r * words;
-          if (band.dist(l0 + r) > F - k) continue;
-          uint32_t todo = mask_row(k, 0)[i] & ~mask_row(k - 1, 0)[i];
-          if (todo == 0u) continue;
-          int at = atomicAdd(counts + k, __popc(todo));
-          while (todo != 0u) {
-            const int j = __ffs(static_cast<int>(todo)) - 1;
-            todo &= todo - 1u;
-            list[at++] = static_cast<uint32_t>(r * W + 32 * w + j);
-          }
-        }
-        __syncthreads();
+        D.list_level(
+            k, counts + k, list, [&](int64_t r) { return band.dist(l0 + r) <= F - k; },
+            [&](int64_t r, int64_t x) { return static_cast<uint32_t>(r * W + x); });
         const int n = counts[k];
         for (int j = threadIdx.x; j < n; j += blockDim.x) {
           const int64_t r = list[j] / W, x = list[j] - r * W, y = l0 + r;
@@ -204,7 +224,7 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
           PS_UNROLL
           for (int i = 0; i < 8; ++i) {
             const int64_t rr = r + nb_dy(i), xx = x + nb_dx(i);
-            if (rr >= 0 && rr < n_rows && xx >= 0 && xx < W && has_level(k - 1, rr, xx)) m |= 1u << i;
+            if (rr >= 0 && rr < D.n_rows && xx >= 0 && xx < W && D.has_level(k - 1, rr, xx)) m |= 1u << i;
           }
           // neighbour i's value in plane c (of C) of `own` ([B, C, H, W]) or of the halo: the winner's source
           // pixel of `src` when landed (k = 1), the block's scratch when filled

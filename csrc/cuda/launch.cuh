@@ -7,6 +7,9 @@
 #include <cstring>
 
 #include <c10/util/Exception.h>
+#if defined(__CUDACC__)
+#include <c10/cuda/CUDAException.h>
+#endif
 
 namespace pseudostereo {
 
@@ -76,5 +79,19 @@ inline int64_t cuda_band_rows() {
               "PSEUDOSTEREO_CUDA_BAND_ROWS must be an integer from 1 to 256, got '", v, "'");
   return r;
 }
+
+#if defined(__CUDACC__)
+// The grid of a fused kernel (fused_forward.cuh, fused_backward.cuh): the blocks that fit on the GPU at once, at
+// least one and at most `bands` (each block loops over bands, with scratch of its own); first raises the kernel's
+// dynamic shared-memory limit when it needs more than the default 48 KB.
+template <typename Kernel>
+int64_t fused_grid(Kernel kernel, size_t smem, int threads, int64_t bands, int sms) {
+  if (smem > 48 * 1024)
+    C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize, static_cast<int>(smem)));
+  int per_sm = 0;
+  C10_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kernel, threads, smem));
+  return std::max<int64_t>(1, std::min<int64_t>(bands, int64_t(std::max(per_sm, 1)) * sms));
+}
+#endif
 
 }  // namespace pseudostereo

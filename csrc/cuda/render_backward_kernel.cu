@@ -154,12 +154,7 @@ bool render_backward_fused(const at::Tensor& grad, const at::Tensor& grad_d, con
       using disp_t = scalar_t;
       using disp_acc = at::opmath_type<disp_t>;
       auto kernel = render_fused_backward_kernel<img_t, disp_t>;
-      if (L.smem > 48 * 1024)
-        C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize,
-                                            static_cast<int>(L.smem)));
-      int per_sm = 0;
-      C10_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kernel, kFusedThreads, L.smem));
-      const int64_t grid = std::max<int64_t>(1, std::min<int64_t>(L.bands, int64_t(std::max(per_sm, 1)) * sms));
+      const int64_t grid = fused_grid(kernel, L.smem, kFusedThreads, L.bands, sms);
       const at::Tensor st = at::empty({F > 0 ? grid * L.term_rows * C * W : 0},
                                       grad.options().dtype(c10::CppTypeToScalarType<img_acc>::value));
       const at::Tensor st_d = at::empty({F > 0 ? grid * L.term_rows * W : 0},

@@ -130,12 +130,7 @@ bool render_fused(const at::Tensor& image, const at::Tensor& disparity, at::Tens
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_fused_disp", [&] {
       using disp_t = scalar_t;
       auto kernel = render_fused_kernel<img_t, disp_t>;
-      if (L.smem > 48 * 1024)
-        C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize,
-                                            static_cast<int>(L.smem)));
-      int per_sm = 0;
-      C10_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kernel, kFusedThreads, L.smem));
-      const int64_t grid = std::max<int64_t>(1, std::min<int64_t>(L.bands, int64_t(std::max(per_sm, 1)) * sms));
+      const int64_t grid = fused_grid(kernel, L.smem, kFusedThreads, L.bands, sms);
       const int64_t side = F > 0 ? 2 * (F - 1) : 0;
       const at::Tensor simg = at::empty({grid * side * C * W}, image.options());
       const at::Tensor sdisp = at::empty({grid * side * W}, disparity.options());
