@@ -5,7 +5,8 @@ tests/emulated_cuda/shim.h stands in for the few CUDA features they use (one blo
 __syncthreads), so their halo and index logic and their per-pixel arithmetic are checked on every machine, against
 the CPU kernel, bitwise. So are the hole-list kernels of the term mode (PSEUDOSTEREO_CUDA_FILL=term,
 hole_lists.cuh; a warp ballot is a barrier of 32 threads there), with the term gather's per-pixel steps, and the
-forward splat (splat.cuh), z-buffer atomics and the term mode's hole lists included. The device itself (races
+forward splat (splat.cuh), z-buffer atomics and the term mode's hole lists included, and the fused forward and
+backward (fused_forward.cuh, fused_backward.cuh; a warp barrier is a barrier of 32 threads). The device itself (races
 between blocks, timing) is tested by the CUDA cases of test_render.py on a GPU.
 """
 from __future__ import annotations

@@ -1,5 +1,5 @@
-// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh, fill_bits.cuh, hole_lists.cuh, splat.cuh and
-// fused_forward.cuh,
+// Host stand-ins for the CUDA features used by csrc/cuda/fill_tiles.cuh, fill_bits.cuh, hole_lists.cuh, splat.cuh,
+// fused_forward.cuh and fused_backward.cuh,
 // so that their kernels compile with g++ and run on the CPU: a kernel is called once per thread of one block (real
 // std::threads), __syncthreads is a std::barrier, a warp ballot or shuffle a barrier of its 32 threads, atomics are
 // std::atomic_ref, a block-scope __shared__ variable (PS_BLOCK_SHARED) is a function-local static, and a launch

@@ -1,6 +1,7 @@
 // The tile kernels of csrc/cuda/fill_tiles.cuh and fill_bits.cuh, the hole-list kernels of hole_lists.cuh (the
-// term mode) and the splat of splat.cuh, compiled for the host with shim.h and run as one block of kTileThreads
-// (kBitsThreads, kThreads) threads (tests/test_cuda_tiles_emulated.py).
+// term mode), the band kernels of fill_band.cuh, the splat of splat.cuh and the fused kernels of fused_forward.cuh
+// and fused_backward.cuh, compiled for the host with shim.h and run as one block of kTileThreads (kBitsThreads,
+// kThreads, kBandThreads, kFusedThreads) threads (tests/test_cuda_tiles_emulated.py).
 #include "shim.h"
 #include <torch/extension.h>
 #include <memory>
