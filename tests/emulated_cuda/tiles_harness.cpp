@@ -418,7 +418,8 @@ std::vector<at::Tensor> bwd_fused(at::Tensor grad, at::Tensor grad_d, at::Tensor
   TORCH_CHECK(F <= kFusedMaxFill, "bwd_fused: fill_iters ", F, " is outside the fused backward's range");
   const FusedBackwardLaunch L = fused_backward_launch(B, H, W, F, rows, 132);
   TORCH_CHECK(L.smem <= sizeof(fused_smem), "the fused backward needs ", L.smem, " bytes of shared memory");
-  at::Tensor gimg = at::full(grad.sizes(), NAN, grad.options()), gdisp = at::full(grad_d.sizes(), NAN, grad_d.options());
+  at::Tensor gimg = at::full(grad.sizes(), NAN, grad.options());
+  at::Tensor gdisp = at::full(grad_d.sizes(), NAN, grad_d.options());
   if (B * H * W == 0) return {gimg, gdisp};
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "i", [&] {
     using img_t = scalar_t;
@@ -426,8 +427,9 @@ std::vector<at::Tensor> bwd_fused(at::Tensor grad, at::Tensor grad_d, at::Tensor
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
       using disp_t = scalar_t;
       using da = at::opmath_type<disp_t>;
-      at::Tensor st = at::full({L.term_rows * C * W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
-      at::Tensor st_d = at::full({L.term_rows * W}, NAN, grad_d.options().dtype(c10::CppTypeToScalarType<da>::value));
+      const auto ia_dtype = c10::CppTypeToScalarType<ia>::value, da_dtype = c10::CppTypeToScalarType<da>::value;
+      at::Tensor st = at::full({L.term_rows * C * W}, NAN, grad.options().dtype(ia_dtype));
+      at::Tensor st_d = at::full({L.term_rows * W}, NAN, grad_d.options().dtype(da_dtype));
       run_block(kFusedThreads, [&] {
         render_fused_backward_kernel<img_t, disp_t>(
             grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), disp.data_ptr<disp_t>(), hole.data_ptr<bool>(),
