@@ -75,22 +75,30 @@ def harness(tmp_path_factory):
 
 @pytest.mark.parametrize("setting", [None, "", "auto"])
 def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
-    """The CUDA default, auto, picks term from kAutoTermRowsBackward = 1536 rows (B * H) in the backward and from
-    kAutoTermRowsForward = 8192 in the forward, pixel below; launch.cuh's own function, compiled for the host."""
+    """The CUDA default, auto (launch.cuh's own function, compiled for the host): the forward picks term from
+    kAutoTermRowsForward = 8192 rows (B * H), pixel below; the backward picks fused for fill_iters <= 8 at
+    W <= 640 up to 8192 rows and at W <= 1280 up to 1536 rows, else term from kAutoTermRowsBackward = 1536 rows and
+    pixel below."""
     if setting is None:
         monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL", raising=False)
     else:
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", setting)
-    for rows, fwd, bwd in ((1, "pixel", "pixel"), (750, "pixel", "pixel"), (1535, "pixel", "pixel"),
-                           (1536, "pixel", "term"), (2048, "pixel", "term"), (8191, "pixel", "term"),
-                           (8192, "term", "term"), (16384, "term", "term"), (1 << 40, "term", "term")):
-        assert (harness.fill_mode(rows, False), harness.fill_mode(rows, True)) == (fwd, bwd), rows
+    for rows, fwd in ((1, "pixel"), (750, "pixel"), (8191, "pixel"), (8192, "term"), (1 << 40, "term")):
+        for w, f in ((64, 4), (512, 0), (1242, 8), (4096, 16)):
+            assert harness.fill_mode(rows, w, f, False) == fwd, (rows, w, f)
+    for rows, w, f, bwd in ((1, 512, 4, "fused"), (2048, 512, 4, "fused"), (8192, 640, 8, "fused"),
+                            (8192, 512, 0, "fused"), (8193, 512, 4, "term"), (1535, 641, 4, "fused"),
+                            (1536, 1280, 4, "fused"), (1537, 1280, 4, "term"), (1500, 1281, 4, "pixel"),
+                            (1535, 2048, 4, "pixel"), (1536, 2048, 4, "term"), (2048, 512, 9, "term"),
+                            (1024, 512, 16, "pixel"), (1 << 40, 512, 4, "term")):
+        assert harness.fill_mode(rows, w, f, True) == bwd, (rows, w, f)
 
 
 def test_fill_mode_named_variants(harness, monkeypatch):
     for mode in ("pixel", "bits", "tile", "group", "term", "band", "fused"):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", mode)
-        assert {harness.fill_mode(rows, bwd) for rows in (1, 2048, 1 << 20) for bwd in (False, True)} == {mode}
+        assert {harness.fill_mode(rows, w, f, bwd) for rows in (1, 2048, 1 << 20) for w in (64, 4096)
+                for f in (0, 4, 16) for bwd in (False, True)} == {mode}
 
 
 def test_fill_mode_unknown_is_an_error(harness, monkeypatch):
@@ -102,7 +110,7 @@ def test_fill_mode_unknown_is_an_error(harness, monkeypatch):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", bad)
         with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, "
                                                f"band or fused, got '{bad}'"):
-            harness.fill_mode(2048, True)
+            harness.fill_mode(2048, 512, 4, True)
 
 
 def assert_bitwise(a, b, name):

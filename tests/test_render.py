@@ -465,8 +465,8 @@ def test_cuda_fill_modes_are_bitwise_group(case, mode, monkeypatch):
 @pytest.mark.parametrize("rows", ["1", "3", "16"])
 @pytest.mark.parametrize("case", [0, 3, 6, 7, 12, 13])
 def test_cuda_band_rows_are_bitwise_group(case, rows, mode, monkeypatch):
-    """The band fill and the fused forward with bands of 1, 3 and 16 own rows (PSEUDOSTEREO_CUDA_BAND_ROWS) equal
-    group bitwise."""
+    """The band fill and the fused kernels (forward and backward) with bands of 1, 3 and 16 own rows
+    (PSEUDOSTEREO_CUDA_BAND_ROWS) equal group bitwise."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_BAND_ROWS", rows)
@@ -493,9 +493,10 @@ def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
 
 @pytest.mark.cuda
 @pytest.mark.parametrize("setting", [None, "auto"])
-def test_cuda_fill_auto_switches_to_term_at_its_row_thresholds(setting, monkeypatch):
-    """auto, the default, runs term's kernels from 1536 rows (B * H) in the backward and from 8192 in the forward
-    (kAutoTermRowsBackward / kAutoTermRowsForward, csrc/cuda/launch.cuh), pixel's below."""
+def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
+    """auto, the default (csrc/cuda/launch.cuh): the forward runs term's kernels from 8192 rows (B * H), pixel's
+    below; the backward runs the one fused launch for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280
+    up to 1536 rows, else term's kernels from 1536 rows and pixel's below."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     from torch.profiler import ProfilerActivity, profile
@@ -511,15 +512,25 @@ def test_cuda_fill_auto_switches_to_term_at_its_row_thresholds(setting, monkeypa
             torch.cuda.synchronize()
         return " ".join(ev.name for ev in prof.events() if ev.device_type == torch.autograd.DeviceType.CUDA)
 
-    for b, h, fwd_term, bwd_term in ((1, 1024, False, False), (3, 512, False, True), (8, 1024, True, True)):
-        image, disp = random_render_inputs(b, 3, h, 64, seed=b, device="cuda")
-        out = kernel(image, disp, 1.0, 4)
+    for (b, h, w), fill_iters, fwd_kind, bwd_kind in (((1, 1024, 64), 4, "pixel", "fused"),
+                                                      ((8, 1024, 64), 4, "term", "fused"),
+                                                      ((9, 1024, 64), 4, "term", "term"),
+                                                      ((1, 1024, 1024), 4, "pixel", "fused"),
+                                                      ((2, 1024, 1024), 4, "pixel", "term"),
+                                                      ((1, 64, 2048), 4, "pixel", "pixel"),
+                                                      ((1, 256, 64), 16, "pixel", "pixel")):
+        image, disp = random_render_inputs(b, 3, h, w, seed=b, device="cuda")
+        out = kernel(image, disp, 1.0, fill_iters)
         g, gd = torch.rand_like(image), torch.rand_like(disp)
-        fwd = kernel_names(lambda: kernel(image, disp, 1.0, 4))
-        bwd = kernel_names(lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, 4))
-        assert ("fill_list_levels_kernel" in fwd) == fwd_term and ("fill_pixel_pass_kernel" in fwd) != fwd_term, fwd
-        assert ("fill_backward_term_list_kernel" in bwd) == bwd_term, bwd
-        assert ("::fill_backward_kernel<" in bwd) != bwd_term, bwd
+        fwd = kernel_names(lambda: kernel(image, disp, 1.0, fill_iters))
+        bwd = kernel_names(lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0,
+                                                                         fill_iters))
+        shape = (b, h, w, fill_iters)
+        assert ("fill_list_levels_kernel" in fwd) == (fwd_kind == "term"), (shape, fwd)
+        assert ("fill_pixel_pass_kernel" in fwd) == (fwd_kind == "pixel"), (shape, fwd)
+        assert ("render_fused_backward_kernel" in bwd) == (bwd_kind == "fused"), (shape, bwd)
+        assert ("fill_backward_term_list_kernel" in bwd) == (bwd_kind == "term"), (shape, bwd)
+        assert ("::fill_backward_kernel<" in bwd) == (bwd_kind == "pixel"), (shape, bwd)
 
 
 @pytest.mark.cuda

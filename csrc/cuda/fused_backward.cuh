@@ -41,7 +41,7 @@ struct FusedBackwardLaunch {
 
 // rows: as fused_launch (PSEUDOSTEREO_CUDA_BAND_ROWS, else 8 halved down to 2 while fewer than two bands per SM).
 inline FusedBackwardLaunch fused_backward_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms) {
-  const FusedLaunch f = fused_launch(B, H, W, F, rows, sms);
+  const FusedLaunch f = fused_launch(B, H, W, F, rows, sms, true);
   FusedBackwardLaunch L;
   L.R = f.R;
   L.bands_per_image = f.bands_per_image;
@@ -94,14 +94,23 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
     };
     if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
     if (F > 0) {
-      // 1. the landed mask, a warp per row, then D_1..D_F
+      // 1. the landed mask, a warp per row (a lane's loads in batches of kFusedSplatBatch, as in the forward's
+      // splat), then D_1..D_F
       for (int64_t y = l0 + warp; y < band.l1; y += warps) {
         const bool* const hrow = hole + b * HW + y * W;
         uint32_t* const landed = D.row(0, y - l0);
-        for (int64_t t0 = 0; t0 < W; t0 += 32) {
-          const int64_t t = t0 + lane;
-          const uint32_t ballot = __ballot_sync(0xffffffffu, t < W && !hrow[t]);
-          if (lane == 0) landed[t0 / 32] = ballot;
+        for (int64_t t0 = 0; t0 < W; t0 += 32 * kFusedSplatBatch) {  // the same iterations in every lane
+          bool is_hole[kFusedSplatBatch];
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i) {
+            const int64_t t = t0 + 32 * i + lane;
+            is_hole[i] = t >= W || hrow[t];
+          }
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i) {
+            const uint32_t ballot = __ballot_sync(0xffffffffu, !is_hole[i]);
+            if (lane == 0 && t0 + 32 * i < W) landed[t0 / 32 + i] = ballot;
+          }
         }
       }
       __syncthreads();
@@ -136,31 +145,46 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         __syncthreads();  // the next pass reads these terms and rewrites the list
       }
     }
-    // 3. the gather at the band's own source pixels
+    // 3. the gather at the band's own source pixels, kFusedSplatBatch of them a thread at once: their valid bits and
+    // disparities loaded first, so those loads overlap
     const int64_t n_own = (band.y1 - y0) * W;
-    for (int64_t i = threadIdx.x; i < n_own; i += blockDim.x) {
-      const int64_t y = y0 + i / W, x = i - (i / W) * W, p = b * HW + y * W + x;
-      const int64_t t = valid[p] ? target_column(x, baseline, static_cast<float>(disp[p]), W) : -1;
-      const bool won = t >= 0;
-      const bool fallback = F > 0 && (D.row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u;
-      const uint32_t m = won && F > 0 ? neighbours_at(1, y, t) : 0u;
-      const bool ext = m != 0u;
-      auto gather = [&](const auto* gr, auto* s, auto* dst, int64_t planes, int64_t c, auto zero) {
-        using acc_t = decltype(zero);
-        const auto* plane = gr + (b * planes + c) * HW + y * W;
-        const acc_t gq = won ? static_cast<acc_t>(plane[t]) : acc_t(0);
-        acc_t eq = acc_t(0);
-        if (ext) {
-          PS_UNROLL
-          for (int j = 0; j < 8; ++j)
-            if ((m >> j) & 1u) eq += term_at(s, planes, c, y + nb_dy(j), t + nb_dx(j));
-        }
-        const acc_t gp = fallback ? static_cast<acc_t>(plane[x]) : acc_t(0);
-        using out_t = typename std::remove_pointer<decltype(dst)>::type;
-        dst[(b * planes + c) * HW + y * W + x] = static_cast<out_t>(gather_sum(won, gq, ext, eq, fallback, gp));
-      };
-      for (int64_t c = 0; c < C; ++c) gather(grad, sterm, gimg, C, c, img_acc(0));
-      gather(grad_d, sterm_d, gdisp, 1, 0, disp_acc(0));
+    for (int64_t i0 = threadIdx.x; i0 < n_own; i0 += int64_t(blockDim.x) * kFusedSplatBatch) {
+      bool ok[kFusedSplatBatch];
+      float dv[kFusedSplatBatch];
+      PS_UNROLL
+      for (int u = 0; u < kFusedSplatBatch; ++u) {
+        const int64_t i = i0 + int64_t(blockDim.x) * u;
+        const int64_t p = i < n_own ? b * HW + y0 * W + i : 0;
+        ok[u] = i < n_own && valid[p];
+        dv[u] = i < n_own ? static_cast<float>(disp[p]) : 0.f;
+      }
+      PS_UNROLL
+      for (int u = 0; u < kFusedSplatBatch; ++u) {
+        const int64_t i = i0 + int64_t(blockDim.x) * u;
+        if (i >= n_own) break;
+        const int64_t y = y0 + i / W, x = i - (i / W) * W;
+        const int64_t t = ok[u] ? target_column(x, baseline, dv[u], W) : -1;
+        const bool won = t >= 0;
+        const bool fallback = F > 0 && (D.row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u;
+        const uint32_t m = won && F > 0 ? neighbours_at(1, y, t) : 0u;
+        const bool ext = m != 0u;
+        auto gather = [&](const auto* gr, auto* s, auto* dst, int64_t planes, int64_t c, auto zero) {
+          using acc_t = decltype(zero);
+          const auto* plane = gr + (b * planes + c) * HW + y * W;
+          const acc_t gq = won ? static_cast<acc_t>(plane[t]) : acc_t(0);
+          acc_t eq = acc_t(0);
+          if (ext) {
+            PS_UNROLL
+            for (int j = 0; j < 8; ++j)
+              if ((m >> j) & 1u) eq += term_at(s, planes, c, y + nb_dy(j), t + nb_dx(j));
+          }
+          const acc_t gp = fallback ? static_cast<acc_t>(plane[x]) : acc_t(0);
+          using out_t = typename std::remove_pointer<decltype(dst)>::type;
+          dst[(b * planes + c) * HW + y * W + x] = static_cast<out_t>(gather_sum(won, gq, ext, eq, fallback, gp));
+        };
+        for (int64_t c = 0; c < C; ++c) gather(grad, sterm, gimg, C, c, img_acc(0));
+        gather(grad_d, sterm_d, gdisp, 1, 0, disp_acc(0));
+      }
     }
     __syncthreads();  // the next band rewrites the masks, the lists and the scratch
   }

@@ -46,6 +46,8 @@ constexpr int64_t kFusedMaxWidth = 65535;
 // blocks, 64 registers, spills)
 constexpr int kFusedThreads = 256;
 constexpr uint16_t kFusedNoSource = 0xffffu;
+// the columns a lane of the splat handles at once (render_fused_kernel, step 1)
+constexpr int kFusedSplatBatch = 4;
 
 // Geometry of one launch: R own rows per band, reach (= F) halo rows on each side whose splat the band redoes,
 // ext_rows = R + 2F the most rows of one band, words = ceil(W / 32) mask words per row. Shared memory, in this
@@ -57,9 +59,12 @@ struct FusedLaunch {
 };
 
 // rows: band_launch's (PSEUDOSTEREO_CUDA_BAND_ROWS when set, else 8, halved down to 2 while the launch would have
-// fewer than two bands per SM): more bands redo more halo rows, fewer leave SMs idle (to be timed).
-inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms) {
-  const BandLaunch band = band_launch(B, H, W, F, sms, rows, false);
+// fewer than one band per SM for the forward, two for the backward): more bands redo more halo rows, fewer leave
+// SMs idle. On the H200 (2026-12-20, docs/benchmarks.md) the forward, which redoes its halo rows' splat, was
+// fastest at 8 rows at 8x3x256x512 (4 at 2x3x375x1242), the backward at 4 (2).
+inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms,
+                                bool backward = false) {
+  const BandLaunch band = band_launch(B, H, W, F, sms, rows, false, backward ? 2 : 1);
   FusedLaunch L;
   L.R = band.R;
   L.bands_per_image = band.bands_per_image;
@@ -166,45 +171,96 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
     auto winner_row = [&](int64_t y) { return winners + (y < band.y0 ? band.y0 - 1 - y : F + y - band.y1) * W; };
     if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
 
-    // 1. the splat, a warp per row
+    // 1. the splat, a warp per row. A lane's columns go in batches of kFusedSplatBatch, each batch's global loads
+    // issued before any of its atomics or stores, so one warp keeps several loads in flight (a warp has a whole
+    // row, 16 columns a lane at W = 512, and at one load at a time their latency was most of the kernel's time)
     for (int64_t y = l0 + warp; y < band.l1; y += warps) {
       const bool own = band.dist(y) == 0;
       const disp_t* const drow = disp_b + y * W;
       for (int64_t t = lane; t < W; t += 32) keys[t] = 0ull;
       __syncwarp();
-      for (int64_t x = lane; x < W; x += 32) {
-        const float d = static_cast<float>(drow[x]);
-        const int64_t t = target_column(x, baseline, d, W);
-        if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d, x)));
+      for (int64_t x0 = lane; x0 < W; x0 += 32 * kFusedSplatBatch) {
+        float d[kFusedSplatBatch];
+        PS_UNROLL
+        for (int i = 0; i < kFusedSplatBatch; ++i) {
+          const int64_t x = x0 + 32 * i;
+          d[i] = x < W ? static_cast<float>(drow[x]) : 0.f;
+        }
+        PS_UNROLL
+        for (int i = 0; i < kFusedSplatBatch; ++i) {
+          const int64_t x = x0 + 32 * i;
+          const int64_t t = x < W ? target_column(x, baseline, d[i], W) : -1;
+          if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d[i], x)));
+        }
       }
       __syncwarp();
       uint32_t* const landed = D.row(0, y - l0);
       uint16_t* const wrow = own ? nullptr : winner_row(y);
-      for (int64_t t0 = 0; t0 < W; t0 += 32) {  // every lane runs the same iterations (the ballot's full mask)
-        const int64_t t = t0 + lane;
-        const unsigned long long key = t < W ? keys[t] : 0ull;
-        const uint32_t ballot = __ballot_sync(0xffffffffu, key != 0ull);
-        if (lane == 0) landed[t0 / 32] = ballot;
-        if (t >= W) continue;
-        const int64_t xs = key != 0ull ? key_source(key) : -1;
+      // every lane runs the same iterations (the ballots' full mask)
+      for (int64_t t0 = 0; t0 < W; t0 += 32 * kFusedSplatBatch) {
+        int64_t from[kFusedSplatBatch];  // the source column of each of the lane's targets, -1 for none (or t >= W)
+        PS_UNROLL
+        for (int i = 0; i < kFusedSplatBatch; ++i) {
+          const int64_t t = t0 + 32 * i + lane;
+          const unsigned long long key = t < W ? keys[t] : 0ull;
+          const uint32_t ballot = __ballot_sync(0xffffffffu, key != 0ull);
+          if (lane == 0 && t0 + 32 * i < W) landed[t0 / 32 + i] = ballot;
+          from[i] = key != 0ull ? key_source(key) : -1;
+        }
         if (!own) {
-          wrow[t] = xs >= 0 ? static_cast<uint16_t>(xs) : kFusedNoSource;
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i) {
+            const int64_t t = t0 + 32 * i + lane;
+            if (t < W) wrow[t] = from[i] >= 0 ? static_cast<uint16_t>(from[i]) : kFusedNoSource;
+          }
           continue;
         }
-        const int64_t p = y * W + t;
-        hole[b * HW + p] = xs < 0;
         // a hole starts as its source pixel (F > 0) or 0 (F = 0); a pass overwrites it when it reaches the hole
-        const int64_t from = xs >= 0 ? xs : t;
-        const bool zero = xs < 0 && F == 0;
-        rdisp[b * HW + p] = zero ? disp_t(0) : drow[from];
-        for (int64_t c = 0; c < C; ++c)
-          out[(b * C + c) * HW + p] = zero ? img_t(0) : img_b[c * HW + y * W + from];
+        bool zero[kFusedSplatBatch];
+        PS_UNROLL
+        for (int i = 0; i < kFusedSplatBatch; ++i) {
+          const int64_t t = t0 + 32 * i + lane;
+          zero[i] = from[i] < 0 && F == 0;
+          if (t < W) hole[b * HW + y * W + t] = from[i] < 0;
+          if (from[i] < 0) from[i] = t < W ? t : -1;
+        }
+        {
+          disp_t v[kFusedSplatBatch];
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i) v[i] = from[i] >= 0 && !zero[i] ? drow[from[i]] : disp_t(0);
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i) {
+            const int64_t t = t0 + 32 * i + lane;
+            if (t < W) rdisp[b * HW + y * W + t] = v[i];
+          }
+        }
+        for (int64_t c = 0; c < C; ++c) {
+          img_t v[kFusedSplatBatch];
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i)
+            v[i] = from[i] >= 0 && !zero[i] ? img_b[c * HW + y * W + from[i]] : img_t(0);
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i) {
+            const int64_t t = t0 + 32 * i + lane;
+            if (t < W) out[(b * C + c) * HW + y * W + t] = v[i];
+          }
+        }
       }
       if (own)
-        for (int64_t x = lane; x < W; x += 32) {
-          const float d = static_cast<float>(drow[x]);
-          const int64_t t = target_column(x, baseline, d, W);
-          valid[b * HW + y * W + x] = t >= 0 && keys[t] == static_cast<unsigned long long>(zkey(d, x));
+        for (int64_t x0 = lane; x0 < W; x0 += 32 * kFusedSplatBatch) {
+          float d[kFusedSplatBatch];
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i) {
+            const int64_t x = x0 + 32 * i;
+            d[i] = x < W ? static_cast<float>(drow[x]) : 0.f;
+          }
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i) {
+            const int64_t x = x0 + 32 * i;
+            if (x >= W) continue;
+            const int64_t t = target_column(x, baseline, d[i], W);
+            valid[b * HW + y * W + x] = t >= 0 && keys[t] == static_cast<unsigned long long>(zkey(d[i], x));
+          }
         }
       __syncwarp();  // the warp's next row reuses its keys
     }

@@ -22,9 +22,11 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 }
 
 // PSEUDOSTEREO_CUDA_FILL selects the hole-filling kernels; all compute the same bits (tests/test_render.py):
-//   auto (default, also when unset): per direction, the variant measured fastest for the batch's rows
-//          (B * H; cuda_fill_mode below): term where rows reach kAutoTermRowsForward (forward) or
-//          kAutoTermRowsBackward (backward), pixel below;
+//   auto (default, also when unset): per direction, the variant measured fastest for the batch's shape
+//          (cuda_fill_mode below): the forward term where B * H reaches kAutoTermRowsForward, pixel below; the
+//          backward fused for fill_iters <= kAutoFusedMaxFill on narrow images (W <= kAutoFusedNarrowWidth up to
+//          kAutoFusedNarrowRows rows, W <= kAutoFusedWideWidth up to kAutoFusedWideRows rows), else term where
+//          B * H reaches kAutoTermRowsBackward, pixel below;
 //   pixel: one launch per pass, one pixel per thread, early exits;
 //   bits:  all passes of a 16x64 tile in one block, on bit masks, touching only fillable holes
 //          (fill_bits.cuh), for fill_iters <= 8 (larger fill_iters use the pixel kernels);
@@ -52,11 +54,28 @@ enum class FillMode { kGroup, kPixel, kTile, kBits, kTerm, kBand, kFused };
 // that pixel's passes visit.
 constexpr int64_t kAutoTermRowsForward = 8192;
 constexpr int64_t kAutoTermRowsBackward = 1536;
+// auto's range for the fused backward, from the H200 sweep of 2026-12-20 (docs/benchmarks.md, "fused on a GPU"):
+// at W = 512 it was the fastest backward from 256 to 8192 rows (0.42-0.61x pixel, 0.59-0.81x term), at W = 1242
+// at 750 and 1500 rows but not at 3000, at W = 2048 never (its bands' shared memory leaves few blocks per SM).
+// The bounds stay within what was measured. kAutoFusedMaxFill is the fused kernels' kFusedMaxFill
+// (fused_forward.cuh checks it); beyond it, or where a band does not fit in shared memory, the fused backward
+// falls back to the pixel kernels.
+constexpr int kAutoFusedMaxFill = 8;
+constexpr int64_t kAutoFusedNarrowWidth = 640;
+constexpr int64_t kAutoFusedNarrowRows = 8192;
+constexpr int64_t kAutoFusedWideWidth = 1280;
+constexpr int64_t kAutoFusedWideRows = 1536;
 
-inline FillMode cuda_fill_mode(int64_t rows, bool backward) {
+// The variant for a batch of `rows` rows (B * H) of width W with F fill passes, in the given direction.
+inline FillMode cuda_fill_mode(int64_t rows, int64_t W, int F, bool backward) {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
-  if (v == nullptr || *v == '\0' || std::strcmp(v, "auto") == 0)
+  if (v == nullptr || *v == '\0' || std::strcmp(v, "auto") == 0) {
+    if (backward && F <= kAutoFusedMaxFill &&
+        ((W <= kAutoFusedNarrowWidth && rows <= kAutoFusedNarrowRows) ||
+         (W <= kAutoFusedWideWidth && rows <= kAutoFusedWideRows)))
+      return FillMode::kFused;
     return rows >= (backward ? kAutoTermRowsBackward : kAutoTermRowsForward) ? FillMode::kTerm : FillMode::kPixel;
+  }
   if (std::strcmp(v, "pixel") == 0) return FillMode::kPixel;
   if (std::strcmp(v, "tile") == 0) return FillMode::kTile;
   if (std::strcmp(v, "group") == 0) return FillMode::kGroup;

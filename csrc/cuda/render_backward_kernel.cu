@@ -135,6 +135,8 @@ __global__ void gather_backward_kernel(const img_t* __restrict__ grad, const dis
 // PSEUDOSTEREO_CUDA_FILL=fused: the whole backward in one launch of render_fused_backward_kernel, when fill_iters
 // and its shared memory are within range; returns false otherwise (the caller then runs the pixel kernels). The
 // grid is what fits on the GPU at once, each block looping over bands with term scratch of its own.
+static_assert(kAutoFusedMaxFill <= kFusedMaxFill, "auto picks the fused backward only within its fill_iters range");
+
 bool render_backward_fused(const at::Tensor& grad, const at::Tensor& grad_d, const at::Tensor& disparity,
                            const at::Tensor& hole, const at::Tensor& valid, at::Tensor& gimg, at::Tensor& gdisp,
                            double baseline, int F) {
@@ -189,7 +191,7 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   if (N == 0) return {gimg, gdisp};
   const int F = effective_fill_iters(fill_iters, H, W);
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
-  const FillMode mode = cuda_fill_mode(B * H, true);
+  const FillMode mode = cuda_fill_mode(B * H, W, F, true);
   if (mode == FillMode::kFused && render_backward_fused(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F))
     return {gimg, gdisp};
   // tile and bits modes: one kernel for all passes (F <= kTileMaxFill, kBitsMaxFill) and a row gather;

@@ -159,7 +159,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   const int64_t N = B * H * W;
   if (N == 0) return {out, rdisp, hole, valid};
   const int F = effective_fill_iters(fill_iters, H, W);
-  const FillMode mode = cuda_fill_mode(B * H, false);
+  const FillMode mode = cuda_fill_mode(B * H, W, F, false);
   if (mode == FillMode::kFused && render_fused(image, disparity, out, rdisp, hole, valid, baseline, F))
     return {out, rdisp, hole, valid};
   const bool tiles = mode == FillMode::kTile && F <= kTileMaxFill;  // the tiles read the hole mask, no level map

@@ -442,10 +442,10 @@ std::vector<at::Tensor> bwd_fused(at::Tensor grad, at::Tensor grad_d, at::Tensor
   return {gimg, gdisp};
 }
 
-// The fill variant launch.cuh's cuda_fill_mode picks for a batch of `rows` rows (B * H), by name: the choice the
-// CUDA kernels make at every call, from PSEUDOSTEREO_CUDA_FILL.
-std::string fill_mode(int64_t rows, bool backward) {
-  switch (cuda_fill_mode(rows, backward)) {
+// The fill variant launch.cuh's cuda_fill_mode picks for a batch of `rows` rows (B * H) of width W with F fill
+// passes, by name: the choice the CUDA kernels make at every call, from PSEUDOSTEREO_CUDA_FILL.
+std::string fill_mode(int64_t rows, int64_t W, int F, bool backward) {
+  switch (cuda_fill_mode(rows, W, F, backward)) {
     case FillMode::kGroup: return "group";
     case FillMode::kPixel: return "pixel";
     case FillMode::kTile: return "tile";
