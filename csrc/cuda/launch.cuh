@@ -66,15 +66,26 @@ constexpr int64_t kAutoFusedNarrowRows = 8192;
 constexpr int64_t kAutoFusedWideWidth = 1280;
 constexpr int64_t kAutoFusedWideRows = 1536;
 
+// auto's choice among the per-pass variants: also what an auto fused backward falls back to where its band does
+// not fit in a block's shared memory (GPUs with less of it than an H100's).
+inline FillMode cuda_fill_mode_unfused(int64_t rows, bool backward) {
+  return rows >= (backward ? kAutoTermRowsBackward : kAutoTermRowsForward) ? FillMode::kTerm : FillMode::kPixel;
+}
+
+inline bool cuda_fill_is_auto() {
+  const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
+  return v == nullptr || *v == '\0' || std::strcmp(v, "auto") == 0;
+}
+
 // The variant for a batch of `rows` rows (B * H) of width W with F fill passes, in the given direction.
 inline FillMode cuda_fill_mode(int64_t rows, int64_t W, int F, bool backward) {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
-  if (v == nullptr || *v == '\0' || std::strcmp(v, "auto") == 0) {
+  if (cuda_fill_is_auto()) {
     if (backward && F <= kAutoFusedMaxFill &&
         ((W <= kAutoFusedNarrowWidth && rows <= kAutoFusedNarrowRows) ||
          (W <= kAutoFusedWideWidth && rows <= kAutoFusedWideRows)))
       return FillMode::kFused;
-    return rows >= (backward ? kAutoTermRowsBackward : kAutoTermRowsForward) ? FillMode::kTerm : FillMode::kPixel;
+    return cuda_fill_mode_unfused(rows, backward);
   }
   if (std::strcmp(v, "pixel") == 0) return FillMode::kPixel;
   if (std::strcmp(v, "tile") == 0) return FillMode::kTile;

@@ -191,9 +191,12 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   if (N == 0) return {gimg, gdisp};
   const int F = effective_fill_iters(fill_iters, H, W);
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
-  const FillMode mode = cuda_fill_mode(B * H, W, F, true);
-  if (mode == FillMode::kFused && render_backward_fused(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F))
-    return {gimg, gdisp};
+  FillMode mode = cuda_fill_mode(B * H, W, F, true);
+  if (mode == FillMode::kFused) {
+    if (render_backward_fused(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F)) return {gimg, gdisp};
+    // beyond the fused kernel's range: auto's per-pass choice, else (fused named) the pixel kernels
+    mode = cuda_fill_is_auto() ? cuda_fill_mode_unfused(B * H, true) : FillMode::kPixel;
+  }
   // tile and bits modes: one kernel for all passes (F <= kTileMaxFill, kBitsMaxFill) and a row gather;
   // otherwise levels, F passes and a pixel gather
   const bool tiles = (mode == FillMode::kTile && F <= kTileMaxFill) || (mode == FillMode::kBits && F <= kBitsMaxFill);
