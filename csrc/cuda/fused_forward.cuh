@@ -177,22 +177,26 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
     for (int64_t y = l0 + warp; y < band.l1; y += warps) {
       const bool own = band.dist(y) == 0;
       const disp_t* const drow = disp_b + y * W;
+      // fn(x, d) at the lane's columns x < W with their disparity d, each batch's loads before its calls
+      auto each_column = [&](auto&& fn) {
+        for (int64_t x0 = lane; x0 < W; x0 += 32 * kFusedSplatBatch) {
+          float d[kFusedSplatBatch];
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i) {
+            const int64_t x = x0 + 32 * i;
+            d[i] = x < W ? static_cast<float>(drow[x]) : 0.f;
+          }
+          PS_UNROLL
+          for (int i = 0; i < kFusedSplatBatch; ++i)
+            if (x0 + 32 * i < W) fn(x0 + 32 * i, d[i]);
+        }
+      };
       for (int64_t t = lane; t < W; t += 32) keys[t] = 0ull;
       __syncwarp();
-      for (int64_t x0 = lane; x0 < W; x0 += 32 * kFusedSplatBatch) {
-        float d[kFusedSplatBatch];
-        PS_UNROLL
-        for (int i = 0; i < kFusedSplatBatch; ++i) {
-          const int64_t x = x0 + 32 * i;
-          d[i] = x < W ? static_cast<float>(drow[x]) : 0.f;
-        }
-        PS_UNROLL
-        for (int i = 0; i < kFusedSplatBatch; ++i) {
-          const int64_t x = x0 + 32 * i;
-          const int64_t t = x < W ? target_column(x, baseline, d[i], W) : -1;
-          if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d[i], x)));
-        }
-      }
+      each_column([&](int64_t x, float d) {
+        const int64_t t = target_column(x, baseline, d, W);
+        if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d, x)));
+      });
       __syncwarp();
       uint32_t* const landed = D.row(0, y - l0);
       uint16_t* const wrow = own ? nullptr : winner_row(y);
@@ -247,21 +251,10 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
         }
       }
       if (own)
-        for (int64_t x0 = lane; x0 < W; x0 += 32 * kFusedSplatBatch) {
-          float d[kFusedSplatBatch];
-          PS_UNROLL
-          for (int i = 0; i < kFusedSplatBatch; ++i) {
-            const int64_t x = x0 + 32 * i;
-            d[i] = x < W ? static_cast<float>(drow[x]) : 0.f;
-          }
-          PS_UNROLL
-          for (int i = 0; i < kFusedSplatBatch; ++i) {
-            const int64_t x = x0 + 32 * i;
-            if (x >= W) continue;
-            const int64_t t = target_column(x, baseline, d[i], W);
-            valid[b * HW + y * W + x] = t >= 0 && keys[t] == static_cast<unsigned long long>(zkey(d[i], x));
-          }
-        }
+        each_column([&](int64_t x, float d) {
+          const int64_t t = target_column(x, baseline, d, W);
+          valid[b * HW + y * W + x] = t >= 0 && keys[t] == static_cast<unsigned long long>(zkey(d, x));
+        });
       __syncwarp();  // the warp's next row reuses its keys
     }
     __syncthreads();
