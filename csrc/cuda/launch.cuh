@@ -57,9 +57,9 @@ constexpr int64_t kAutoTermRowsBackward = 1536;
 // auto's range for the fused backward, from the H200 sweep of 2026-12-20 (docs/benchmarks.md, "fused on a GPU"):
 // at W = 512 it was the fastest backward from 256 to 8192 rows (0.42-0.61x pixel, 0.59-0.81x term), at W = 1242
 // at 750 and 1500 rows but not at 3000, at W = 2048 never (its bands' shared memory leaves few blocks per SM).
-// The bounds stay within what was measured. kAutoFusedMaxFill is the fused kernels' kFusedMaxFill
-// (fused_forward.cuh checks it); beyond it, or where a band does not fit in shared memory, the fused backward
-// falls back to the pixel kernels.
+// The bounds stay within what was measured. kAutoFusedMaxFill is at most the fused kernels' kFusedMaxFill
+// (render_backward_kernel.cu checks it); where a band does not fit in shared memory, an auto fused backward falls
+// back to cuda_fill_mode_unfused's choice.
 constexpr int kAutoFusedMaxFill = 8;
 constexpr int64_t kAutoFusedNarrowWidth = 640;
 constexpr int64_t kAutoFusedNarrowRows = 8192;

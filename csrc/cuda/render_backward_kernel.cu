@@ -132,11 +132,12 @@ __global__ void gather_backward_kernel(const img_t* __restrict__ grad, const dis
   }
 }
 
-// PSEUDOSTEREO_CUDA_FILL=fused: the whole backward in one launch of render_fused_backward_kernel, when fill_iters
-// and its shared memory are within range; returns false otherwise (the caller then runs the pixel kernels). The
-// grid is what fits on the GPU at once, each block looping over bands with term scratch of its own.
 static_assert(kAutoFusedMaxFill <= kFusedMaxFill, "auto picks the fused backward only within its fill_iters range");
 
+// PSEUDOSTEREO_CUDA_FILL=fused (or auto's choice): the whole backward in one launch of
+// render_fused_backward_kernel, when fill_iters and its shared memory are within range; returns false otherwise
+// (the caller then runs auto's per-pass choice, or the pixel kernels when fused was named). The grid is what fits
+// on the GPU at once, each block looping over bands with term scratch of its own.
 bool render_backward_fused(const at::Tensor& grad, const at::Tensor& grad_d, const at::Tensor& disparity,
                            const at::Tensor& hole, const at::Tensor& valid, at::Tensor& gimg, at::Tensor& gdisp,
                            double baseline, int F) {
