@@ -55,7 +55,8 @@ constexpr int kFusedPlaneBatch = 3;
 // Geometry of one launch: R own rows per band, reach (= F) halo rows on each side whose splat the band redoes,
 // ext_rows = R + 2F the most rows of one band, words = ceil(W / 32) mask words per row. Shared memory, in this
 // order: the warps' z-buffers (warps x W keys), which after the splat hold the pass lists (ext_rows x W entries),
-// then the halo rows' winners (2F x W), then the masks D_0..D_F (F + 1 x ext_rows x words) and the list counts.
+// then the halo rows' winners (2F x W), then the masks D_0..D_F (max(F, 1) + 1 x ext_rows x words; during the
+// splat D_1's own rows hold the won bits, the sources that won their target) and the list counts.
 struct FusedLaunch {
   int64_t R = 0, bands_per_image = 0, bands = 0, reach = 0, ext_rows = 0, words = 0;
   size_t keys_bytes = 0, winners_offset = 0, masks_offset = 0, counts_offset = 0, smem = 0;
@@ -81,7 +82,7 @@ inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t 
   L.winners_offset = L.keys_bytes;
   const size_t winners = static_cast<size_t>(2 * F) * W * sizeof(uint16_t);
   L.masks_offset = (L.winners_offset + winners + 15) / 16 * 16;
-  const size_t masks = static_cast<size_t>(F + 1) * L.ext_rows * L.words * sizeof(uint32_t);
+  const size_t masks = static_cast<size_t>(std::max(F, 1) + 1) * L.ext_rows * L.words * sizeof(uint32_t);
   L.counts_offset = L.masks_offset + masks;
   L.smem = L.counts_offset + 16 * sizeof(int);
   return L;
@@ -180,26 +181,25 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
     for (int64_t y = l0 + warp; y < band.l1; y += warps) {
       const bool own = band.dist(y) == 0;
       const disp_t* const drow = disp_b + y * W;
-      // fn(x, d) at the lane's columns x < W with their disparity d, each batch's loads before its calls
-      auto each_column = [&](auto&& fn) {
-        for (int64_t x0 = lane; x0 < W; x0 += 32 * kFusedSplatBatch) {
-          float d[kFusedSplatBatch];
-          PS_UNROLL
-          for (int i = 0; i < kFusedSplatBatch; ++i) {
-            const int64_t x = x0 + 32 * i;
-            d[i] = x < W ? static_cast<float>(drow[x]) : 0.f;
-          }
-          PS_UNROLL
-          for (int i = 0; i < kFusedSplatBatch; ++i)
-            if (x0 + 32 * i < W) fn(x0 + 32 * i, d[i]);
-        }
-      };
+      // the row's won bits (own rows): D_1's row, which step 2 writes after the splat
+      uint32_t* const won = D.row(1, y - l0);
       for (int64_t t = lane; t < W; t += 32) keys[t] = 0ull;
+      if (own)
+        for (int64_t w = lane; w < words; w += 32) won[w] = 0u;
       __syncwarp();
-      each_column([&](int64_t x, float d) {
-        const int64_t t = target_column(x, baseline, d, W);
-        if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d, x)));
-      });
+      for (int64_t x0 = lane; x0 < W; x0 += 32 * kFusedSplatBatch) {
+        float d[kFusedSplatBatch];
+        PS_UNROLL
+        for (int i = 0; i < kFusedSplatBatch; ++i) {
+          const int64_t x = x0 + 32 * i;
+          d[i] = x < W ? static_cast<float>(drow[x]) : 0.f;
+        }
+        PS_UNROLL
+        for (int i = 0; i < kFusedSplatBatch; ++i) {
+          const int64_t x = x0 + 32 * i, t = x < W ? target_column(x, baseline, d[i], W) : -1;
+          if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d[i], x)));
+        }
+      }
       __syncwarp();
       uint32_t* const landed = D.row(0, y - l0);
       uint16_t* const wrow = own ? nullptr : winner_row(y);
@@ -222,11 +222,13 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
           }
           continue;
         }
-        // a hole starts as its source pixel (F > 0) or 0 (F = 0); a pass overwrites it when it reaches the hole
+        // a hole starts as its source pixel (F > 0) or 0 (F = 0); a pass overwrites it when it reaches the hole.
+        // A winner's source gets its won bit (each source lands at one target, so wins at most once).
         bool zero[kFusedSplatBatch];
         PS_UNROLL
         for (int i = 0; i < kFusedSplatBatch; ++i) {
           const int64_t t = t0 + 32 * i + lane;
+          if (from[i] >= 0) atomicOr(won + (from[i] >> 5), 1u << (from[i] & 31));
           zero[i] = from[i] < 0 && F == 0;
           if (t < W) hole[b * HW + y * W + t] = from[i] < 0;
           if (from[i] < 0) from[i] = t < W ? t : -1;
@@ -258,12 +260,12 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
             }
         }
       }
-      if (own)
-        each_column([&](int64_t x, float d) {
-          const int64_t t = target_column(x, baseline, d, W);
-          valid[b * HW + y * W + x] = t >= 0 && keys[t] == static_cast<unsigned long long>(zkey(d, x));
-        });
-      __syncwarp();  // the warp's next row reuses its keys
+      if (own) {
+        // valid: the source won its target (its key is the target's; keys are unique, so that is its won bit)
+        __syncwarp();
+        for (int64_t x = lane; x < W; x += 32) valid[b * HW + y * W + x] = ((won[x >> 5] >> (x & 31)) & 1u) != 0u;
+      }
+      __syncwarp();  // the warp's next row reuses its keys and won bits
     }
     __syncthreads();
     if (F > 0) {

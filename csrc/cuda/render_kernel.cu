@@ -4,8 +4,8 @@
 //   1. splat_rows_kernel (splat.cuh): one block per image row. The row's z-buffer (W uint64 keys) lives in shared
 //      memory (global scratch when W*8 bytes exceed the block's shared-memory limit); sources atomicMax
 //      their key into it, then the block resolves every target (gathers the winner's channels and
-//      disparity), writes hole/valid and the initial level map (0 landed, kUnfilled hole). No global atomics,
-//      no memset.
+//      disparity), marks the winners' sources in a shared bit mask (the won bits), writes hole, valid (the won
+//      bits) and the initial level map (0 landed, kUnfilled hole). No global atomics, no memset.
 //   2. the hole filling, one of six variants (PSEUDOSTEREO_CUDA_FILL, launch.cuh; bitwise the same):
 //      fill_pixel_pass_kernel (pixel; auto's choice below its row threshold) or fill_pass_kernel, one launch per
 //      pass k = 1..F: an unfilled pixel with a neighbour of level < k takes their mean and becomes level k. The
@@ -169,9 +169,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   // Row z-buffer in shared memory when it fits the block's opt-in limit, else in global scratch.
   int smem_optin = 0;
   C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, image.get_device()));
-  const size_t row_bytes = static_cast<size_t>(W) * sizeof(unsigned long long);
-  // the kernel's static shared memory (row_holes) comes out of the same limit
-  const bool use_smem = row_bytes + 16 <= static_cast<size_t>(smem_optin);
+  // the kernel's static shared memory (row_holes) comes out of the same limit; the won bits are always there
+  const bool use_smem = splat_smem_bytes(W, true) + 16 <= static_cast<size_t>(smem_optin);
   at::Tensor scratch;
   if (!use_smem) scratch = at::empty({B * H * W}, image.options().dtype(at::kLong));
   const int64_t rows = B * H;
@@ -207,7 +206,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_cuda_disp", [&] {
       using disp_t = scalar_t;
       auto kernel = splat_rows_kernel<img_t, disp_t>;
-      const size_t smem = use_smem ? row_bytes : 0;
+      const size_t smem = splat_smem_bytes(W, use_smem);
       if (smem > 48 * 1024)
         C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize,
                                             static_cast<int>(smem)));

@@ -15,6 +15,12 @@
 
 namespace pseudostereo {
 
+// splat_rows_kernel's dynamic shared memory: the row's keys (when keys_in_smem) and its won bits
+inline size_t splat_smem_bytes(int64_t W, bool keys_in_smem) {
+  return (keys_in_smem ? static_cast<size_t>(W) * sizeof(unsigned long long) : 0) +
+         static_cast<size_t>((W + 31) / 32) * sizeof(uint32_t);
+}
+
 template <typename img_t, typename disp_t>
 __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
                                   img_t* __restrict__ out, disp_t* __restrict__ rdisp, bool* __restrict__ hole,
@@ -26,11 +32,15 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
   PS_BLOCK_SHARED int row_holes;  // hole_list: the entries of this row so far
   const int64_t HW = H * W;
   const int lane = threadIdx.x & 31;
+  // the row's won bits (splat_smem_bytes), after the keys when they are in shared memory: bit x of word x / 32 is
+  // set when source x won its target, which makes it valid
+  uint32_t* const won = reinterpret_cast<uint32_t*>(gkeys ? smem_keys : smem_keys + W);
   for (int64_t r = blockIdx.x; r < rows; r += gridDim.x) {
     unsigned long long* keys = gkeys ? gkeys + r * W : smem_keys;
     const int64_t b = r / H, y = r - b * H;
     const disp_t* drow = disp + r * W;
     for (int64_t t = threadIdx.x; t < W; t += blockDim.x) keys[t] = 0ull;
+    for (int64_t w = threadIdx.x; w < (W + 31) / 32; w += blockDim.x) won[w] = 0u;
     if (threadIdx.x == 0) row_holes = 0;
     __syncthreads();
     for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
@@ -67,6 +77,7 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
         }
       } else {
         const int64_t xs = key_source(key);
+        atomicOr(won + (xs >> 5), 1u << (xs & 31));  // a source lands at one target, so it wins at most once
         hole[r * W + t] = false;
         if (level) level[r * W + t] = 0;
         if (hd) hd[r * W + t] = 0;
@@ -74,12 +85,10 @@ __global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t*
         for (int64_t c = 0; c < C; ++c) orow[c * HW + t] = irow[c * HW + xs];
       }
     }
-    for (int64_t x = threadIdx.x; x < W; x += blockDim.x) {
-      const float d = static_cast<float>(drow[x]);
-      const int64_t t = target_column(x, baseline, d, W);
-      valid[r * W + x] = t >= 0 && keys[t] == static_cast<unsigned long long>(zkey(d, x));
-    }
-    __syncthreads();  // the next row reuses the shared keys (and row_holes, reset by thread 0 after this)
+    __syncthreads();
+    // valid: the source landed and its key is its target's (keys are unique), which is its won bit
+    for (int64_t x = threadIdx.x; x < W; x += blockDim.x) valid[r * W + x] = ((won[x >> 5] >> (x & 31)) & 1u) != 0u;
+    __syncthreads();  // the next row reuses the keys and won bits (and row_holes, reset by thread 0 after this)
     if (hole_list && threadIdx.x == 0) hole_count[r] = row_holes;
   }
 }

@@ -104,3 +104,4 @@ inline unsigned long long atomicMax(unsigned long long* p, unsigned long long v)
 }
 
 inline int atomicAdd(int* p, int v) { return std::atomic_ref<int>(*p).fetch_add(v); }
+inline uint32_t atomicOr(uint32_t* p, uint32_t v) { return std::atomic_ref<uint32_t>(*p).fetch_or(v); }

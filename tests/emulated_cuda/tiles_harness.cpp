@@ -20,7 +20,7 @@ namespace pseudostereo {
 alignas(16) unsigned char tile_smem[64 * 1024];    // fill_tiles.cuh
 alignas(16) unsigned char bits_smem[96 * 1024];    // fill_bits.cuh's fill kernels
 alignas(16) unsigned char gather_smem[48 * 1024];  // fill_bits.cuh's row gather
-alignas(16) unsigned long long smem_keys[4096];    // splat.cuh's row z-buffer (W <= 4096)
+alignas(16) unsigned long long smem_keys[4160];    // splat.cuh's row z-buffer and won bits (W <= 4096)
 alignas(16) unsigned char band_levels[64 * 1024];  // fill_band.cuh's level map
 alignas(16) unsigned char fused_smem[512 * 1024];  // fused_forward.cuh's z-buffers, lists and masks
 }  // namespace pseudostereo
@@ -245,7 +245,8 @@ Splat run_splat(const at::Tensor& image, const at::Tensor& disp, double baseline
   S.hole_list = at::full({lists ? rows * W : 0}, -1, image.options().dtype(at::kInt));
   S.hole_count = at::full({lists ? rows : 0}, -1, image.options().dtype(at::kInt));
   S.hd = at::full({hd ? B : 0, 1, H, W}, 77, image.options().dtype(at::kByte));
-  const bool use_smem = !global_keys && W <= static_cast<int64_t>(sizeof(smem_keys) / sizeof(smem_keys[0]));
+  const bool use_smem = !global_keys && splat_smem_bytes(W, true) <= sizeof(smem_keys);
+  TORCH_CHECK(splat_smem_bytes(W, use_smem) <= sizeof(smem_keys), "run_splat: W ", W, " is too large for smem_keys");
   at::Tensor scratch = at::full({use_smem ? 0 : rows * W}, -1, image.options().dtype(at::kLong));
   const int threads = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
