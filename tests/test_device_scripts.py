@@ -72,3 +72,43 @@ def test_sweep_fill_parses_its_shapes_and_tables(capsys):
     fwd, bwd = out[out.index("### forward") + 3], out[out.index("### backward") + 3]
     assert "60.0 us (1.00x)" in fwd and "80.0 us (1.33x)" in fwd and fwd.rstrip(" |").endswith("pixel")
     assert "140.0 us (0.74x)" in bwd and bwd.rstrip(" |").endswith("term")
+
+
+def test_ab_ext_times_both_builds_and_restores_the_new_one(tmp_path):
+    """benchmarks/ab_ext.sh on a CPU machine: a stand-in for sweep_fill.py (on the PATH's `python`) writes the
+    timings of whichever build is in place, so the test checks that each round runs under each build, that the
+    working tree's build is back in place afterwards, and the summary's ratios."""
+    tree = tmp_path / "tree"
+    (tree / "benchmarks").mkdir(parents=True)
+    (tree / "pseudostereo").mkdir()
+    shutil.copy(ROOT / "benchmarks" / "ab_ext.sh", tree / "benchmarks" / "ab_ext.sh")
+    (tree / "pseudostereo" / "_C.abi3.so").write_text("new\n")
+    (tmp_path / "base.so").write_text("base\n")
+    # the stand-in: forward 50 us under the new build, 100 us under the base; backward 80 us under both
+    (tree / "benchmarks" / "sweep_fill.py").write_text(
+        "import json, sys\n"
+        "build = open('pseudostereo/_C.abi3.so').read().strip()\n"
+        "path = sys.argv[sys.argv.index('--json') + 1]\n"
+        "shapes = sys.argv[sys.argv.index('--shapes') + 1:sys.argv.index('--rounds')]\n"
+        "fwd = 50e-6 if build == 'new' else 100e-6\n"
+        "res = [dict(shape=s, rows=1, times={'pixel': [fwd, 80e-6]}) for s in shapes]\n"
+        "json.dump(dict(card='stand-in', torch='x', cuda='y', fill_iters=4, rounds=1, results=res), open(path, 'w'))\n"
+        "print('swept under', build)\n")
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    (bindir / "python").symlink_to(sys.executable)
+    out = tmp_path / "out"
+    env = {"PATH": f"{bindir}:/usr/bin:/bin", "OUT": str(out), "AB_SHAPES": "1x3x8x8 2x3x8x8"}
+    subprocess.run(["bash", str(tree / "benchmarks" / "ab_ext.sh"), str(tmp_path / "base.so"), "pixel"], check=True,
+                   capture_output=True, text=True, env=env)
+    assert (tree / "pseudostereo" / "_C.abi3.so").read_text() == "new\n"
+    text = (out / "ab.txt").read_text()
+    assert text.count("swept under new") == 2 and text.count("swept under base") == 2
+    rows = [line for line in text.splitlines() if line.startswith("| 1x3x8x8 |") or line.startswith("| 2x3x8x8 |")]
+    assert len(rows) == 2
+    for row in rows:
+        assert "| 50.0 us | 100.0 us | 0.500 | 80.0 us | 80.0 us | 1.000 |" in row
+    assert (out / "ab.tgz").is_file()
+    missing = subprocess.run(["bash", str(tree / "benchmarks" / "ab_ext.sh"), str(tmp_path / "none.so")],
+                             capture_output=True, text=True, env=env)
+    assert missing.returncode == 2 and "BASE_SO" in missing.stderr
