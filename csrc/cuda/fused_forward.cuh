@@ -43,8 +43,9 @@ namespace pseudostereo {
 constexpr int kFusedMaxFill = 8;
 constexpr int64_t kFusedMaxWidth = 65535;
 // 8 warps; __launch_bounds__(kFusedThreads, 3) holds the kernel to 80 registers a thread (ptxas -v, sm_90: float
-// spills nothing; half and bfloat16 spill 24 bytes, double 132), so 3 blocks share an SM. Without the bound the
-// float kernel takes 104 since the planes' loads are batched (2 blocks an SM); a bound of 4 blocks (64) spills.
+// spills 8 bytes, half and bfloat16 44, double 152, none of it in the column loops), so 3 blocks share an SM.
+// Without the bound the float kernel takes 104 since the planes' loads are batched (2 blocks an SM); a bound of 4
+// blocks (64) spills more.
 constexpr int kFusedThreads = 256;
 constexpr uint16_t kFusedNoSource = 0xffffu;
 // the columns a lane of the splat handles at once (render_fused_kernel, step 1)
