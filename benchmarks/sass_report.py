@@ -57,19 +57,14 @@ def parse_ptxas(text):
     """{mangled name: {"registers": n, "spill_stores": bytes, "spill_loads": bytes}} from `ptxas -v` output."""
     info, name = {}, None
     for raw in text.splitlines():
-        m = re.search(r"Function properties for (\S+)", raw)
+        m = re.search(r"Compiling entry function '([^']+)'|Function properties for (\S+)", raw)
         if m:
-            name = m.group(1)
+            name = m.group(1) or m.group(2)
             info.setdefault(name, {})
             continue
         m = re.search(r"(\d+) bytes spill stores, (\d+) bytes spill loads", raw)
         if m and name:
             info[name].update(spill_stores=int(m.group(1)), spill_loads=int(m.group(2)))
-            continue
-        m = re.search(r"Compiling entry function '([^']+)'", raw)
-        if m:
-            name = m.group(1)
-            info.setdefault(name, {})
             continue
         m = re.search(r"Used (\d+) registers", raw)
         if m and name:
