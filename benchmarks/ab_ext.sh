@@ -20,7 +20,7 @@ read -r -a mode_list <<< "$modes"
 tmp=$(mktemp -d)
 cp pseudostereo/_C.abi3.so "$tmp/new.so"
 cp "$base" "$tmp/base.so"
-restore() { cp "$tmp/new.so" pseudostereo/_C.abi3.so; }
+restore() { cp "$tmp/new.so" pseudostereo/_C.abi3.so; rm -rf "$tmp"; }
 trap restore EXIT
 export PYTHONUNBUFFERED=1
 for r in $(seq "$rounds"); do

@@ -153,11 +153,10 @@ def main(argv=None):
     nvdisasm = find_nvdisasm(cuda_home)
     if nvdisasm is None:
         sys.exit("sass_report.py: no nvdisasm (set NVDISASM, or pip install nvidia-cuda-nvdisasm)")
+    import torch
     from torch.utils import cpp_extension
 
     includes = [*cpp_extension.include_paths(), sysconfig.get_paths()["include"], str(ROOT / "csrc")]
-    import torch
-
     abi = int(torch._C._GLIBCXX_USE_CXX11_ABI)
     with tempfile.TemporaryDirectory() as tmp:
         cubin = Path(tmp) / "k.cubin"
