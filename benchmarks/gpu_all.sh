@@ -14,7 +14,8 @@
 #                                                #   default "pixel term auto"), timings under auto and pixel,
 #                                                #   auto's profile, Nsight Compute on term
 #   OUT=dir bash benchmarks/gpu_all.sh fused    # the fused forward and the default: CUDA tests, timings under fused
-#                                                #   and auto, fused's profile and sanitizers, the sweep (SWEEP_MODES,
+#                                                #   and auto, fused's profile, the sanitizers (SANITIZE_MODES,
+#                                                #   default "fused term"), the sweep (SWEEP_MODES,
 #                                                #   default "pixel term fused"), fused's band heights (BAND_ROWS),
 #                                                #   Nsight Compute on both fused kernels, with where their
 #                                                #   warps stall per source line (ncu_source)
@@ -58,6 +59,17 @@ ncu_source() {
   step "${name}_cuda" 30 ncu -i "$LOGS/$name.ncu-rep" --page source --csv --print-source cuda
   step "${name}_sass" 30 ncu -i "$LOGS/$name.ncu-rep" --page source --csv --print-source sass
   rm -f "$LOGS/$name.ncu-rep"; pack
+}
+# sanitize MODE: compute-sanitizer memcheck (at most 80 s), then racecheck (70 s), over sanitize_render.py under
+# PSEUDOSTEREO_CUDA_FILL=MODE (logs memcheck_MODE.txt and racecheck_MODE.txt)
+sanitize() {
+  local mode=$1 tool limit
+  for tool in memcheck racecheck; do
+    if [[ $tool == memcheck ]]; then limit=80; else limit=70; fi
+    step "${tool}_$mode" $limit env PSEUDOSTEREO_CUDA_FILL="$mode" compute-sanitizer --tool $tool --error-exitcode 3 \
+      python benchmarks/sanitize_render.py
+    tail -2 "$LOGS/${tool}_$mode.txt"
+  done
 }
 { nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv
   python -c "import torch; print('torch', torch.__version__, 'cuda', torch.version.cuda)"; } | tee "$LOGS/gpu.txt"
@@ -108,14 +120,7 @@ if [[ $PHASE == fill ]]; then
     step profile_$mode 45 env PSEUDOSTEREO_CUDA_FILL=$mode python benchmarks/profile_render.py
     cat "$LOGS/profile_$mode.txt"
   done
-  for mode in ${SANITIZE_MODES:-band term}; do
-    step memcheck_$mode 80 env PSEUDOSTEREO_CUDA_FILL=$mode compute-sanitizer --tool memcheck --error-exitcode 3 \
-      python benchmarks/sanitize_render.py
-    tail -2 "$LOGS/memcheck_$mode.txt"
-    step racecheck_$mode 70 env PSEUDOSTEREO_CUDA_FILL=$mode compute-sanitizer --tool racecheck --error-exitcode 3 \
-      python benchmarks/sanitize_render.py
-    tail -2 "$LOGS/racecheck_$mode.txt"
-  done
+  for mode in ${SANITIZE_MODES:-band term}; do sanitize "$mode"; done
   for rows in ${BAND_ROWS:-}; do
     step bench_render_band_rows$rows 60 env PSEUDOSTEREO_CUDA_FILL=band PSEUDOSTEREO_CUDA_BAND_ROWS=$rows \
       python benchmarks/bench_render.py --device cuda --json "$LOGS/bench_render_band_rows$rows.json"
@@ -146,8 +151,8 @@ if [[ $PHASE == auto ]]; then
 fi
 if [[ $PHASE == fused ]]; then
   # the fused forward (one launch for the splat and every pass, fused_forward.cuh) beside the default, in order
-  # of priority: the CUDA suite, the timings under fused and auto, fused's profile, the sanitizers under fused, the
-  # sweep over shapes, fused with other band heights, Nsight Compute on both fused kernels
+  # of priority: the CUDA suite, the timings under fused and auto, fused's profile, the sanitizers under fused and
+  # term, the sweep over shapes, fused with other band heights, Nsight Compute on both fused kernels
   step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
   grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
   for mode in fused auto; do
@@ -157,12 +162,8 @@ if [[ $PHASE == fused ]]; then
   done
   step profile_fused 40 env PSEUDOSTEREO_CUDA_FILL=fused python benchmarks/profile_render.py
   cat "$LOGS/profile_fused.txt"
-  step memcheck_fused 80 env PSEUDOSTEREO_CUDA_FILL=fused compute-sanitizer --tool memcheck --error-exitcode 3 \
-    python benchmarks/sanitize_render.py
-  tail -2 "$LOGS/memcheck_fused.txt"
-  step racecheck_fused 70 env PSEUDOSTEREO_CUDA_FILL=fused compute-sanitizer --tool racecheck --error-exitcode 3 \
-    python benchmarks/sanitize_render.py
-  tail -2 "$LOGS/racecheck_fused.txt"
+  # term runs splat_rows_kernel, whose won bits (a shared mask, atomicOr) fused does not run
+  for mode in ${SANITIZE_MODES:-fused term}; do sanitize "$mode"; done
   step sweep_fill 150 python benchmarks/sweep_fill.py --modes ${SWEEP_MODES:-pixel term fused} \
     --json "$LOGS/sweep_fill.json"
   cat "$LOGS/sweep_fill.txt"
@@ -189,12 +190,7 @@ if [[ $PHASE == band ]]; then
   step bench_render_term 60 env PSEUDOSTEREO_CUDA_FILL=term python benchmarks/bench_render.py --device cuda \
     --json "$LOGS/bench_render_term.json"
   tail -7 "$LOGS/bench_render_term.txt"
-  step memcheck_band 80 env PSEUDOSTEREO_CUDA_FILL=band compute-sanitizer --tool memcheck --error-exitcode 3 \
-    python benchmarks/sanitize_render.py
-  tail -2 "$LOGS/memcheck_band.txt"
-  step racecheck_band 70 env PSEUDOSTEREO_CUDA_FILL=band compute-sanitizer --tool racecheck --error-exitcode 3 \
-    python benchmarks/sanitize_render.py
-  tail -2 "$LOGS/racecheck_band.txt"
+  sanitize band
 fi
 if [[ $PHASE == ncu ]]; then
   # the render kernels of one forward and one backward, in the fill variant PSEUDOSTEREO_CUDA_FILL selects
