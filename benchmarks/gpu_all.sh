@@ -19,6 +19,10 @@
 #                                                #   default "pixel term fused"), fused's band heights (BAND_ROWS),
 #                                                #   Nsight Compute on both fused kernels, with where their
 #                                                #   warps stall per source line (ncu_source)
+#   OUT=dir bash benchmarks/gpu_all.sh rows     # the fused kernels' band heights (fused_band_rows): CUDA tests,
+#                                                #   the sanitizers under fused, then the sweep of fused with its
+#                                                #   own bands against fixed heights (ROWS_SET, default
+#                                                #   "2 3 4 6 8 12 16"), pixel and term
 #   OUT=dir bash benchmarks/gpu_all.sh band     # the band fill in a short call: its CUDA tests, its and pixel's
 #                                                #   timings, its profile, term's timings, sanitizers under band
 #   OUT=dir bash benchmarks/gpu_all.sh ncu      # Nsight Compute counters of every render kernel (one fwd + bwd)
@@ -174,6 +178,17 @@ if [[ $PHASE == fused ]]; then
   done
   ncu_source ncu_fused render_fused_kernel
   ncu_source ncu_fused_backward render_fused_backward
+fi
+if [[ $PHASE == rows ]]; then
+  # fused_band_rows (fused_forward.cuh) against fixed band heights, interleaved in one sweep (sweep_fill.py's
+  # MODE:ROWS), with pixel and term beside them for auto's choices
+  step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
+  grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
+  sanitize fused
+  modes=fused
+  for rows in ${ROWS_SET:-2 3 4 6 8 12 16}; do modes="$modes fused:$rows"; done
+  step sweep_rows 200 python benchmarks/sweep_fill.py --modes $modes pixel term --json "$LOGS/sweep_rows.json"
+  cat "$LOGS/sweep_rows.txt"
 fi
 if [[ $PHASE == band ]]; then
   # the band fill in a short call: its CUDA tests, then its timings beside pixel's, its kernel profile, term's

@@ -2,14 +2,16 @@
 
     python benchmarks/sweep_fill.py                                   # pixel, term, auto on the default shapes
     python benchmarks/sweep_fill.py --modes pixel term band --shapes 8x3x256x512 2x3x375x1242 --json out.json
+    python benchmarks/sweep_fill.py --modes fused fused:4 fused:6 fused:8    # fused's own bands, then 4, 6, 8 rows
 
 For each shape, each PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) is timed on the same inputs, the
 variants interleaved over --rounds rounds so that a change of the machine's speed shows in all of them alike:
 forward and backward medians of CUDA-graph replays (bench_render.py's timing), then the median over the rounds.
 Prints a line per shape as soon as it is timed, then a table per direction with the rows (B * H) that auto's
 thresholds read, each variant's time and its ratio to the first variant (the baseline, pixel by default), and
-the fastest. bench_render.py stays the benchmark against the reference; this is the tool that sets auto's
-thresholds.
+the fastest. A variant MODE:ROWS also sets PSEUDOSTEREO_CUDA_BAND_ROWS=ROWS (the own rows of a band of the band
+and fused variants; MODE alone leaves it unset, the kernels' own choice). bench_render.py stays the benchmark
+against the reference; this is the tool that sets auto's thresholds.
 """
 from __future__ import annotations
 
@@ -44,8 +46,29 @@ def parse_shape(text):
     return shape
 
 
+def parse_mode(text):
+    """MODE or MODE:ROWS -> (MODE, ROWS or None), ROWS a band's own rows from 1 to 256 (launch.cuh)."""
+    mode, sep, rows = text.partition(":")
+    if not sep:
+        return mode, None
+    if not rows.isdigit() or not 1 <= int(rows) <= 256:
+        raise argparse.ArgumentTypeError(f"expected MODE or MODE:ROWS with ROWS from 1 to 256, got '{text}'")
+    return mode, int(rows)
+
+
+def mode_arg(text):
+    parse_mode(text)  # raises on a bad ROWS
+    return text
+
+
 def time_mode(mode, fwd_fns, bwd_fns):
-    os.environ["PSEUDOSTEREO_CUDA_FILL"] = mode  # read by the op at every call, so also at graph capture
+    # both read by the op at every call, so also at graph capture
+    fill, rows = parse_mode(mode)
+    os.environ["PSEUDOSTEREO_CUDA_FILL"] = fill
+    if rows is None:
+        os.environ.pop("PSEUDOSTEREO_CUDA_BAND_ROWS", None)
+    else:
+        os.environ["PSEUDOSTEREO_CUDA_BAND_ROWS"] = str(rows)
     return time_cuda_graph(fwd_fns), time_cuda_graph(bwd_fns)
 
 
@@ -78,8 +101,9 @@ def print_table(direction, results, modes):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--modes", nargs="+", default=["pixel", "term", "auto"],
-                   help="PSEUDOSTEREO_CUDA_FILL variants; the first is the baseline of the ratios")
+    p.add_argument("--modes", nargs="+", default=["pixel", "term", "auto"], type=mode_arg,
+                   help="PSEUDOSTEREO_CUDA_FILL variants, each MODE or MODE:ROWS (PSEUDOSTEREO_CUDA_BAND_ROWS); the "
+                   "first is the baseline of the ratios")
     p.add_argument("--shapes", nargs="+", type=parse_shape, default=[parse_shape(s) for s in DEFAULT_SHAPES])
     p.add_argument("--fill-iters", type=int, default=4)
     p.add_argument("--rounds", type=int, default=3)
@@ -91,6 +115,7 @@ def main(argv=None):
         sys.exit("pseudostereo._C has no CUDA kernels; see README")
     if args.rounds < 1:
         sys.exit(f"--rounds must be at least 1, got {args.rounds}")
+
     card = torch.cuda.get_device_name(0)
     print(f"## {card} | torch {torch.__version__} | CUDA {torch.version.cuda} | fill_iters={args.fill_iters} | "
           f"median of {args.rounds} interleaved rounds of CUDA-graph replays")

@@ -182,7 +182,7 @@ def test_emulated_band_forward_matches_cpu_kernel(harness, case, rows):
 def test_emulated_fused_forward_matches_cpu_kernel(harness, case, rows):
     """The fused forward (fused_forward.cuh: the splat and every pass in one launch, each band splatting its F
     halo rows again and filling their holes in its own scratch) bitwise against the CPU kernel, with bands of 1, 3
-    and 8 own rows and fused_launch's choice (0), so halos cross the image's edges and other bands' rows. Its
+    and 8 own rows and fused_band_rows' choice (0), so halos cross the image's edges and other bands' rows. Its
     outputs start as NaN, so an entry it leaves unwritten fails."""
     shape, kind, baseline, fill_iters, dtype = CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
@@ -198,6 +198,37 @@ def test_emulated_fused_backward_matches_cpu_kernel(harness, case, rows):
     backward, with bands of 1, 3 and 8 own rows and its own choice (0). Its gradients and scratch start as NaN."""
     args, gref = backward_case(case)
     assert_backward_bitwise(harness.bwd_fused(*args, rows), gref)
+
+
+# fused_band_rows on an H200's 132 SMs, fill_iters 4: (B, H, W, backward, blocks an SM by registers, own rows).
+FUSED_ROWS = [
+    # 3 blocks (80 registers): 342 bands of 6 rows fit the 396 resident blocks, 512 of 4 rows (the old rule's
+    # choice, 118 us on the H200 against 71 us at 6x3x256x512) need a second wave
+    (8, 256, 512, True, 3, 6),
+    (6, 256, 512, True, 3, 4),  # 384 bands of 4 rows, one wave
+    (4, 256, 512, True, 3, 3),  # 342 of 3 rows (the old rule: 512 of 2 rows, 81 us against 56 us on 2026-12-20)
+    # 4 blocks (60 registers, the backward of 2026-12-20): 512 bands of 4 rows, the fastest measured then
+    (8, 256, 512, True, 4, 4),
+    (2, 375, 1242, True, 4, 2),  # 375 bands of 2 rows, also the fastest measured then (3 blocks by shared memory)
+    (2, 375, 1242, False, 3, 3),  # forward: 2 blocks by shared memory (W 64-bit keys a warp), 250 bands of 3 rows
+    (8, 256, 512, False, 3, 6),  # forward: 342 bands of 6 rows rather than 256 of 8
+    (1, 1, 512, True, 3, 1),  # no more rows than the image has
+]
+
+
+@pytest.mark.parametrize("B, H, W, backward, by_registers, rows", FUSED_ROWS)
+def test_emulated_fused_band_rows_fill_whole_waves(harness, B, H, W, backward, by_registers, rows):
+    """fused_band_rows (fused_forward.cuh) picks the band height with the least waves x (R + 2F) for the blocks
+    that fit at once, so a launch does not pay a whole wave for a few bands beyond the resident blocks."""
+    assert harness.fused_rows(B, H, W, 4, backward, 0, 132, by_registers) == rows
+
+
+def test_emulated_fused_band_rows_honours_the_setting_and_edge_cases(harness):
+    """PSEUDOSTEREO_CUDA_BAND_ROWS (rows > 0) is taken as given; an empty batch and a band that fits nowhere give
+    1 row, which the launch then refuses (its shared memory is over the limit)."""
+    assert harness.fused_rows(8, 256, 512, 4, True, 5, 132, 3) == 5
+    assert harness.fused_rows(0, 256, 512, 4, False, 0, 132, 3) == 1
+    assert harness.fused_rows(1, 64, 60000, 8, False, 0, 132, 3) == 1
 
 
 @pytest.mark.parametrize("rows", [0, 1, 3, 8])

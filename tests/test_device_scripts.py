@@ -53,7 +53,7 @@ def test_build_stamp_follows_sources_torch_and_arch(tmp_path):
 
 def test_sweep_fill_parses_its_shapes_and_tables(capsys):
     """benchmarks/sweep_fill.py, the tool that sets auto's row thresholds, on what a CPU machine can check: its
-    shape argument and its tables (the timings need a GPU)."""
+    shape and mode arguments and its tables (the timings need a GPU)."""
     import argparse
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -65,6 +65,11 @@ def test_sweep_fill_parses_its_shapes_and_tables(capsys):
     for bad in ("8x3", "8x3x256x0", "8x3xax512"):
         with pytest.raises(argparse.ArgumentTypeError, match="expected BxCxHxW"):
             sweep_fill.parse_shape(bad)
+    assert sweep_fill.parse_mode("fused") == ("fused", None)
+    assert sweep_fill.parse_mode("fused:6") == ("fused", 6)
+    for bad in ("fused:", "fused:0", "fused:257", "fused:x"):
+        with pytest.raises(argparse.ArgumentTypeError, match="MODE:ROWS"):
+            sweep_fill.parse_mode(bad)
     result = dict(shape="8x3x256x512", rows=2048, times={"pixel": (60e-6, 190e-6), "term": (80e-6, 140e-6)})
     sweep_fill.print_table("forward", [result], ["pixel", "term"])
     sweep_fill.print_table("backward", [result], ["pixel", "term"])

@@ -47,14 +47,14 @@ struct BandLaunch {
 };
 
 // rows: PSEUDOSTEREO_CUDA_BAND_ROWS when set (> 0), else 8, halved (down to 2) while the launch would have fewer
-// than per_sm bands per SM (default two): at the training size the work per band is a few hundred holes, so more
-// blocks, each with more halo, finish sooner than fewer (docs/benchmarks.md has the timings per band height).
-inline BandLaunch band_launch(int64_t B, int64_t H, int64_t W, int F, int64_t sms, int64_t rows, bool backward,
-                              int64_t per_sm = 2) {
+// than two bands per SM: at the training size the work per band is a few hundred holes, so more blocks, each with
+// more halo, finish sooner than fewer (docs/benchmarks.md has the timings per band height). The fused kernels
+// choose their own (fused_forward.cuh's fused_band_rows).
+inline BandLaunch band_launch(int64_t B, int64_t H, int64_t W, int F, int64_t sms, int64_t rows, bool backward) {
   BandLaunch L;
   L.R = rows > 0 ? rows : 8;
   if (rows <= 0)
-    while (L.R > 2 && B * ((H + L.R - 1) / L.R) < per_sm * sms) L.R /= 2;
+    while (L.R > 2 && B * ((H + L.R - 1) / L.R) < 2 * sms) L.R /= 2;
   L.bands_per_image = (H + L.R - 1) / L.R;
   L.bands = B * L.bands_per_image;
   L.halo_rows = backward ? 2 * F : 2 * (F - 1);

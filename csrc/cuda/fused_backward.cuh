@@ -39,13 +39,12 @@ struct FusedBackwardLaunch {
   size_t masks_offset = 0, counts_offset = 0, smem = 0;
 };
 
-// rows: as fused_launch (PSEUDOSTEREO_CUDA_BAND_ROWS, else 8 halved down to 2 while fewer than two bands per SM).
-inline FusedBackwardLaunch fused_backward_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms) {
-  const FusedLaunch f = fused_launch(B, H, W, F, rows, sms, true);
+// The geometry of a fused backward launch with R own rows per band.
+inline FusedBackwardLaunch fused_backward_geometry(int64_t B, int64_t H, int64_t W, int F, int64_t R) {
   FusedBackwardLaunch L;
-  L.R = f.R;
-  L.bands_per_image = f.bands_per_image;
-  L.bands = f.bands;
+  L.R = R;
+  L.bands_per_image = (H + R - 1) / R;
+  L.bands = B * L.bands_per_image;
   L.mask_rows = L.R + 4 * F;
   L.term_rows = L.R + 2 * F;
   L.words = (W + 31) / 32;
@@ -53,6 +52,14 @@ inline FusedBackwardLaunch fused_backward_launch(int64_t B, int64_t H, int64_t W
   L.counts_offset = L.masks_offset + static_cast<size_t>(F + 1) * L.mask_rows * L.words * sizeof(uint32_t);
   L.smem = L.counts_offset + 16 * sizeof(int);
   return L;
+}
+
+// rows and per_sm: as fused_launch's (fused_forward.cuh's fused_band_rows chooses R).
+template <typename PerSm>
+inline FusedBackwardLaunch fused_backward_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms,
+                                                 PerSm per_sm) {
+  const auto smem_of = [&](int64_t R) { return fused_backward_geometry(B, H, W, F, R).smem; };
+  return fused_backward_geometry(B, H, W, F, fused_band_rows(B, H, F, rows, sms, smem_of, per_sm));
 }
 
 // sterm: [grid, R + 2F, C, W] and sterm_d: [grid, R + 2F, W], the terms of the band a block is on (only the

@@ -63,17 +63,39 @@ struct FusedLaunch {
   size_t keys_bytes = 0, winners_offset = 0, masks_offset = 0, counts_offset = 0, smem = 0;
 };
 
-// rows: band_launch's (PSEUDOSTEREO_CUDA_BAND_ROWS when set, else 8, halved down to 2 while the launch would have
-// fewer than one band per SM for the forward, two for the backward): more bands redo more halo rows, fewer leave
-// SMs idle. On the H200 (2026-12-20, docs/benchmarks.md) the forward, which redoes its halo rows' splat, was
-// fastest at 8 rows at 8x3x256x512 (4 at 2x3x375x1242), the backward at 4 (2).
-inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms,
-                                bool backward = false) {
-  const BandLaunch band = band_launch(B, H, W, F, sms, rows, false, backward ? 2 : 1);
+// The most own rows of a band that fused_band_rows considers.
+constexpr int64_t kFusedMaxBandRows = 16;
+
+// The own rows R of a fused launch's bands (fused_launch, fused_backward_launch): `rows` when > 0
+// (PSEUDOSTEREO_CUDA_BAND_ROWS), else the R from 1 to kFusedMaxBandRows (and at most H) with the least modelled
+// time waves(R) x (R + 2F). A block works on its band's R own rows and 2F halo rows (the forward redoes their
+// splat, the backward their terms), and the blocks that fit on the GPU at once, sms x per_sm(smem_of(R)) (the
+// kernel's registers and the band's shared memory set per_sm), run the bands in waves of about one band's time
+// each. A launch a little over a whole number of waves pays a whole wave more: on the H200 (2026-12-21,
+// docs/benchmarks.md) the fused backward at 8x3x256x512 took 118 us with 512 bands of 4 rows for 396 resident
+// blocks, against 71 us at 6x3x256x512 (384 bands). Ties go to the smaller R (more bands for an SM to overlap);
+// an R whose band does not fit (per_sm 0) is skipped, and when none fits the result is 1.
+template <typename SmemOf, typename PerSm>
+inline int64_t fused_band_rows(int64_t B, int64_t H, int F, int64_t rows, int64_t sms, SmemOf smem_of,
+                               PerSm per_sm) {
+  if (rows > 0) return rows;
+  int64_t best = 1, best_cost = -1;
+  for (int64_t R = 1; R <= std::min<int64_t>(H, kFusedMaxBandRows); ++R) {
+    const int64_t slots = sms * static_cast<int64_t>(per_sm(smem_of(R)));
+    if (slots <= 0) continue;
+    const int64_t bands = B * ((H + R - 1) / R);
+    const int64_t cost = (bands + slots - 1) / slots * (R + 2 * F);
+    if (best_cost < 0 || cost < best_cost) best = R, best_cost = cost;
+  }
+  return best;
+}
+
+// The geometry of a fused forward launch with R own rows per band.
+inline FusedLaunch fused_geometry(int64_t B, int64_t H, int64_t W, int F, int64_t R) {
   FusedLaunch L;
-  L.R = band.R;
-  L.bands_per_image = band.bands_per_image;
-  L.bands = band.bands;
+  L.R = R;
+  L.bands_per_image = (H + R - 1) / R;
+  L.bands = B * L.bands_per_image;
   L.reach = F;
   L.ext_rows = L.R + 2 * F;
   L.words = (W + 31) / 32;
@@ -87,6 +109,14 @@ inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t 
   L.counts_offset = L.masks_offset + masks;
   L.smem = L.counts_offset + 16 * sizeof(int);
   return L;
+}
+
+// rows: see fused_band_rows; per_sm(smem): the blocks of the kernel that fit on an SM with smem bytes of dynamic
+// shared memory (0 when it does not fit at all).
+template <typename PerSm>
+inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms, PerSm per_sm) {
+  const auto smem_of = [&](int64_t R) { return fused_geometry(B, H, W, F, R).smem; };
+  return fused_geometry(B, H, W, F, fused_band_rows(B, H, F, rows, sms, smem_of, per_sm));
 }
 
 // Bits of mask word w that are columns of the image (the last word of a row may be partial).

@@ -5,10 +5,16 @@
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
+#if defined(__CUDACC__)
+#include <map>
+#include <mutex>
+#include <tuple>
+#endif
 
 #include <c10/util/Exception.h>
 #if defined(__CUDACC__)
 #include <c10/cuda/CUDAException.h>
+#include <c10/cuda/CUDAFunctions.h>
 #endif
 
 namespace pseudostereo {
@@ -43,7 +49,7 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //   fused: one launch a direction: the splat and all passes (fused_forward.cuh), the masks, the term passes and
 //          the gather (fused_backward.cuh), a block per band of rows that redoes its halo rows, for fill_iters <= 8
 //          (forward also W <= 65535) and what fits in shared memory (else the pixel kernels);
-//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: fused_launch's choice).
+//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: fused_band_rows's choice).
 // The forward and the backward choose on their own: the backward reads only the hole and valid masks, so any
 // forward pairs with any backward. Timings per variant and shape: docs/benchmarks.md. Read at every call, so
 // tests and benchmarks can switch it.
@@ -110,9 +116,36 @@ inline int64_t cuda_band_rows() {
 }
 
 #if defined(__CUDACC__)
+// Blocks of `kernel` (threads a block, smem bytes of dynamic shared memory) that fit on one SM of the current
+// device, 0 beyond smem_optin; first raises the kernel's dynamic shared-memory limit when it needs more than the
+// default 48 KB. Cached per device, kernel, threads and smem: fused_band_rows asks for up to kFusedMaxBandRows
+// sizes at every launch.
+template <typename Kernel>
+int fused_blocks_per_sm(Kernel kernel, int threads, size_t smem, int smem_optin) {
+  if (smem > static_cast<size_t>(smem_optin)) return 0;
+  using Key = std::tuple<int, const void*, int, size_t>;
+  static std::mutex mutex;
+  static std::map<Key, int> cache;
+  const Key key{c10::cuda::current_device(), reinterpret_cast<const void*>(kernel), threads, smem};
+  {
+    const std::lock_guard<std::mutex> lock(mutex);
+    const auto it = cache.find(key);
+    if (it != cache.end()) return it->second;
+  }
+  if (smem > 48 * 1024)
+    C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize, static_cast<int>(smem)));
+  int per_sm = 0;
+  C10_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kernel, threads, smem));
+  const std::lock_guard<std::mutex> lock(mutex);
+  if (cache.size() > 4096) cache.clear();  // bounded: a few sizes per (W, fill_iters) in practice
+  cache[key] = per_sm;
+  return per_sm;
+}
+
 // The grid of a fused kernel (fused_forward.cuh, fused_backward.cuh): the blocks that fit on the GPU at once, at
-// least one and at most `bands` (each block loops over bands, with scratch of its own); first raises the kernel's
-// dynamic shared-memory limit when it needs more than the default 48 KB.
+// least one and at most `bands` (each block loops over bands, with scratch of its own); first sets the kernel's
+// dynamic shared-memory limit to smem when it needs more than the default 48 KB (launches with smem must not
+// exceed it).
 template <typename Kernel>
 int64_t fused_grid(Kernel kernel, size_t smem, int threads, int64_t bands, int sms) {
   if (smem > 48 * 1024)

@@ -146,9 +146,9 @@ bool render_backward_fused(const at::Tensor& grad, const at::Tensor& grad_d, con
   int smem_optin = 0, sms = 0;
   C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, grad.get_device()));
   C10_CUDA_CHECK(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, grad.get_device()));
-  const FusedBackwardLaunch L = fused_backward_launch(B, H, W, F, cuda_band_rows(), sms);
-  if (L.smem > static_cast<size_t>(smem_optin)) return false;
+  const int64_t rows = cuda_band_rows();
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
+  bool fits = false;
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "render_backward_fused_image", [&] {
     using img_t = scalar_t;
     using img_acc = at::opmath_type<img_t>;
@@ -157,6 +157,11 @@ bool render_backward_fused(const at::Tensor& grad, const at::Tensor& grad_d, con
       using disp_t = scalar_t;
       using disp_acc = at::opmath_type<disp_t>;
       auto kernel = render_fused_backward_kernel<img_t, disp_t>;
+      const FusedBackwardLaunch L = fused_backward_launch(B, H, W, F, rows, sms, [&](size_t smem) {
+        return fused_blocks_per_sm(kernel, kFusedThreads, smem, smem_optin);
+      });
+      if (L.smem > static_cast<size_t>(smem_optin)) return;
+      fits = true;
       const int64_t grid = fused_grid(kernel, L.smem, kFusedThreads, L.bands, sms);
       const at::Tensor st = at::empty({F > 0 ? grid * L.term_rows * C * W : 0},
                                       grad.options().dtype(c10::CppTypeToScalarType<img_acc>::value));
@@ -170,7 +175,7 @@ bool render_backward_fused(const at::Tensor& grad, const at::Tensor& grad_d, con
       C10_CUDA_KERNEL_LAUNCH_CHECK();
     });
   });
-  return true;
+  return fits;
 }
 
 std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_rendered_in,

@@ -122,14 +122,19 @@ bool render_fused(const at::Tensor& image, const at::Tensor& disparity, at::Tens
   int smem_optin = 0, sms = 0;
   C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, image.get_device()));
   C10_CUDA_CHECK(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, image.get_device()));
-  const FusedLaunch L = fused_launch(B, H, W, F, cuda_band_rows(), sms);
-  if (L.smem > static_cast<size_t>(smem_optin)) return false;
+  const int64_t rows = cuda_band_rows();
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
+  bool fits = false;
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "render_fused_image", [&] {
     using img_t = scalar_t;
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_fused_disp", [&] {
       using disp_t = scalar_t;
       auto kernel = render_fused_kernel<img_t, disp_t>;
+      const FusedLaunch L = fused_launch(B, H, W, F, rows, sms, [&](size_t smem) {
+        return fused_blocks_per_sm(kernel, kFusedThreads, smem, smem_optin);
+      });
+      if (L.smem > static_cast<size_t>(smem_optin)) return;
+      fits = true;
       const int64_t grid = fused_grid(kernel, L.smem, kFusedThreads, L.bands, sms);
       const int64_t side = F > 0 ? 2 * (F - 1) : 0;
       const at::Tensor simg = at::empty({grid * side * C * W}, image.options());
@@ -142,7 +147,7 @@ bool render_fused(const at::Tensor& image, const at::Tensor& disparity, at::Tens
       C10_CUDA_KERNEL_LAUNCH_CHECK();
     });
   });
-  return true;
+  return fits;
 }
 
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at::Tensor& image_in,

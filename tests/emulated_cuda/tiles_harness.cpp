@@ -23,6 +23,27 @@ alignas(16) unsigned char gather_smem[48 * 1024];  // fill_bits.cuh's row gather
 alignas(16) unsigned long long smem_keys[4160];    // splat.cuh's row z-buffer and won bits (W <= 4096)
 alignas(16) unsigned char band_levels[64 * 1024];  // fill_band.cuh's level map
 alignas(16) unsigned char fused_smem[512 * 1024];  // fused_forward.cuh's z-buffers, lists and masks
+
+// Blocks an SM of an H100 or H200 for a fused kernel held to `by_registers` blocks by its registers, with smem bytes
+// of dynamic shared memory: 228 KB an SM, 1 KB of it reserved per block, 227 KB the most one block may have.
+int h200_blocks_per_sm(int64_t by_registers, size_t smem) {
+  constexpr size_t sm_bytes = 228 * 1024, reserved = 1024, optin = 227 * 1024;
+  if (smem > optin) return 0;
+  return static_cast<int>(std::min<size_t>(by_registers, sm_bytes / (smem + reserved)));
+}
+
+// fused_band_rows' blocks an SM in the emulated launches: 3, as the fused kernels at 80 registers on an H200.
+int emulated_fused_blocks_per_sm(size_t smem) { return h200_blocks_per_sm(3, smem); }
+
+// The own rows fused_launch (backward: fused_backward_launch) chooses for a [B, ., H, W] launch on `sms` SMs that
+// hold `by_registers` blocks each, as far as shared memory allows.
+int64_t fused_rows(int64_t B, int64_t H, int64_t W, int64_t F, bool backward, int64_t rows, int64_t sms,
+                   int64_t by_registers) {
+  const auto per_sm = [&](size_t smem) { return h200_blocks_per_sm(by_registers, smem); };
+  const int f = static_cast<int>(F);
+  if (backward) return fused_backward_launch(B, H, W, f, rows, sms, per_sm).R;
+  return fused_launch(B, H, W, f, rows, sms, per_sm).R;
+}
 }  // namespace pseudostereo
 using namespace pseudostereo;
 
@@ -332,8 +353,8 @@ std::vector<at::Tensor> fwd_band(at::Tensor image, at::Tensor disp, double basel
 }
 
 // The fused forward as render_kernel.cu runs it: one launch of render_fused_kernel with `rows` own rows per band
-// (fused_launch's choice for 132 SMs when 0). The outputs and the halo scratch start as NaN (the masks as true), so an entry
-// that the kernel leaves unwritten, or a read of scratch that no pass wrote, shows in the result. Returns
+// (fused_band_rows' choice for 132 SMs when 0). The outputs and the halo scratch start as NaN (the masks as
+// true), so an entry that the kernel leaves unwritten, or a read of scratch that no pass wrote, shows in the result. Returns
 // rendered, rendered_disparity, hole, valid.
 std::vector<at::Tensor> fwd_fused(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters,
                                   int64_t rows) {
@@ -343,7 +364,7 @@ std::vector<at::Tensor> fwd_fused(at::Tensor image, at::Tensor disp, double base
   const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
   const int F = effective_fill_iters(fill_iters, H, W);
   TORCH_CHECK(F <= kFusedMaxFill && W <= kFusedMaxWidth, "fwd_fused: outside the fused forward's range");
-  const FusedLaunch L = fused_launch(B, H, W, F, rows, 132);
+  const FusedLaunch L = fused_launch(B, H, W, F, rows, 132, emulated_fused_blocks_per_sm);
   TORCH_CHECK(L.smem <= sizeof(fused_smem), "the fused forward needs ", L.smem, " bytes of shared memory");
   at::Tensor out = at::full(image.sizes(), NAN, image.options());
   at::Tensor rdisp = at::full(disp.sizes(), NAN, disp.options());
@@ -410,14 +431,14 @@ std::vector<at::Tensor> bwd_band(at::Tensor grad, at::Tensor grad_d, at::Tensor 
 }
 
 // The fused backward as render_backward_kernel.cu runs it: one launch of render_fused_backward_kernel with `rows`
-// own rows per band (fused_backward_launch's choice for 132 SMs when 0). The gradients and the term scratch start
+// own rows per band (fused_band_rows' choice for 132 SMs when 0). The gradients and the term scratch start
 // as NaN, so an entry left unwritten, or a term read before a pass wrote it, shows in the result.
 std::vector<at::Tensor> bwd_fused(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole,
                                   at::Tensor valid, double baseline, int64_t fill_iters, int64_t rows) {
   const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
   const int F = effective_fill_iters(fill_iters, H, W);
   TORCH_CHECK(F <= kFusedMaxFill, "bwd_fused: fill_iters ", F, " is outside the fused backward's range");
-  const FusedBackwardLaunch L = fused_backward_launch(B, H, W, F, rows, 132);
+  const FusedBackwardLaunch L = fused_backward_launch(B, H, W, F, rows, 132, emulated_fused_blocks_per_sm);
   TORCH_CHECK(L.smem <= sizeof(fused_smem), "the fused backward needs ", L.smem, " bytes of shared memory");
   at::Tensor gimg = at::full(grad.sizes(), NAN, grad.options());
   at::Tensor gdisp = at::full(grad_d.sizes(), NAN, grad_d.options());
@@ -468,6 +489,7 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fwd_term", &fwd_term);
   m.def("fwd_band", &fwd_band);
   m.def("fwd_fused", &fwd_fused);
+  m.def("fused_rows", &fused_rows);
   m.def("bwd_fused", &bwd_fused);
   m.def("bwd_band", &bwd_band);
   m.def("splat", &splat);
