@@ -494,9 +494,9 @@ def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
 @pytest.mark.cuda
 @pytest.mark.parametrize("setting", [None, "auto"])
 def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
-    """auto, the default (csrc/cuda/launch.cuh): the forward runs term's kernels from 8192 rows (B * H), pixel's
-    below; the backward runs the one fused launch for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280
-    up to 1536 rows, else term's kernels from 1536 rows and pixel's below."""
+    """auto, the default (csrc/cuda/launch.cuh): the forward runs the one fused launch for fill_iters <= 8 at
+    W <= 640 from 4096 to 8192 rows (B * H), else term's kernels from 8192 rows and pixel's below; the backward runs the one fused launch for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280
+    up to 3000 rows, else term's kernels from 1536 rows and pixel's below."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     from torch.profiler import ProfilerActivity, profile
@@ -513,10 +513,14 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
         return " ".join(ev.name for ev in prof.events() if ev.device_type == torch.autograd.DeviceType.CUDA)
 
     for (b, h, w), fill_iters, fwd_kind, bwd_kind in (((1, 1024, 64), 4, "pixel", "fused"),
-                                                      ((8, 1024, 64), 4, "term", "fused"),
+                                                      ((4, 1024, 64), 4, "fused", "fused"),
+                                                      ((8, 1024, 64), 4, "fused", "fused"),
+                                                      ((8, 1024, 64), 16, "term", "term"),
                                                       ((9, 1024, 64), 4, "term", "term"),
+                                                      ((8, 512, 1024), 4, "pixel", "term"),
                                                       ((1, 1024, 1024), 4, "pixel", "fused"),
-                                                      ((2, 1024, 1024), 4, "pixel", "term"),
+                                                      ((2, 1024, 1024), 4, "pixel", "fused"),
+                                                      ((3, 1024, 1024), 4, "pixel", "term"),
                                                       ((1, 64, 2048), 4, "pixel", "pixel"),
                                                       ((1, 256, 64), 16, "pixel", "pixel")):
         image, disp = random_render_inputs(b, 3, h, w, seed=b, device="cuda")
@@ -528,6 +532,7 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
         shape = (b, h, w, fill_iters)
         assert ("fill_list_levels_kernel" in fwd) == (fwd_kind == "term"), (shape, fwd)
         assert ("fill_pixel_pass_kernel" in fwd) == (fwd_kind == "pixel"), (shape, fwd)
+        assert ("render_fused_kernel" in fwd) == (fwd_kind == "fused"), (shape, fwd)
         assert ("render_fused_backward_kernel" in bwd) == (bwd_kind == "fused"), (shape, bwd)
         assert ("fill_backward_term_list_kernel" in bwd) == (bwd_kind == "term"), (shape, bwd)
         assert ("::fill_backward_kernel<" in bwd) == (bwd_kind == "pixel"), (shape, bwd)

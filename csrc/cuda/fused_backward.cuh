@@ -31,6 +31,12 @@
 
 namespace pseudostereo {
 
+// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks) holds the kernel to 64 registers a thread (ptxas -v, sm_90:
+// float spills 4 bytes, in the gather), so 4 blocks share an SM. Unbounded it takes 80 (3 blocks): on the H100
+// (2026-12-21, docs/benchmarks.md) the bound took the backward at 8x3x256x512 from 96.8 to 81.0 us, and by 11-18 % at
+// every W = 512 shape measured.
+constexpr int kFusedBackwardBlocks = 4;
+
 // Geometry of one launch: R own rows per band; mask_rows = R + 4F the most rows of one band's masks, term_rows =
 // R + 2F the rows whose terms a band keeps (term row y at y - y0 + F), words = ceil(W / 32). Shared memory: the
 // pass lists (term_rows x W entries), then the masks D_0..D_F (F + 1 x mask_rows x words) and the list counts.
@@ -65,7 +71,7 @@ inline FusedBackwardLaunch fused_backward_launch(int64_t B, int64_t H, int64_t W
 // sterm: [grid, R + 2F, C, W] and sterm_d: [grid, R + 2F, W], the terms of the band a block is on (only the
 // entries of the holes whose terms are computed are written and read).
 template <typename img_t, typename disp_t>
-__global__ void __launch_bounds__(kFusedThreads)
+__global__ void __launch_bounds__(kFusedThreads, kFusedBackwardBlocks)
 render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
                              const disp_t* __restrict__ disp, const bool* __restrict__ hole,
                              const bool* __restrict__ valid, at::opmath_type<img_t>* sterm,

@@ -29,10 +29,12 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 
 // PSEUDOSTEREO_CUDA_FILL selects the hole-filling kernels; all compute the same bits (tests/test_render.py):
 //   auto (default, also when unset): per direction, the variant measured fastest for the batch's shape
-//          (cuda_fill_mode below): the forward term where B * H reaches kAutoTermRowsForward, pixel below; the
-//          backward fused for fill_iters <= kAutoFusedMaxFill on narrow images (W <= kAutoFusedNarrowWidth up to
-//          kAutoFusedNarrowRows rows, W <= kAutoFusedWideWidth up to kAutoFusedWideRows rows), else term where
-//          B * H reaches kAutoTermRowsBackward, pixel below;
+//          (cuda_fill_mode below): the forward fused for fill_iters <= kAutoFusedMaxFill at W <=
+//          kAutoFusedNarrowWidth from kAutoFusedForwardRows to kAutoFusedNarrowRows rows, else term where
+//          B * H reaches kAutoTermRowsForward, pixel below; the backward fused for fill_iters <=
+//          kAutoFusedMaxFill on narrow images (W <= kAutoFusedNarrowWidth up to kAutoFusedNarrowRows rows,
+//          W <= kAutoFusedWideWidth up to kAutoFusedWideRows rows), else term where B * H reaches
+//          kAutoTermRowsBackward, pixel below;
 //   pixel: one launch per pass, one pixel per thread, early exits;
 //   bits:  all passes of a 16x64 tile in one block, on bit masks, touching only fillable holes
 //          (fill_bits.cuh), for fill_iters <= 8 (larger fill_iters use the pixel kernels);
@@ -70,10 +72,18 @@ constexpr int kAutoFusedMaxFill = 8;
 constexpr int64_t kAutoFusedNarrowWidth = 640;
 constexpr int64_t kAutoFusedNarrowRows = 8192;
 constexpr int64_t kAutoFusedWideWidth = 1280;
-constexpr int64_t kAutoFusedWideRows = 1536;
+// kAutoFusedWideRows was 1536 until the H100 runs of 2026-12-21: with its bands from fused_band_rows the fused
+// backward took 243.7-244.8 us at 8x3x375x1242 (3000 rows) against term's 335.2-337.3 (docs/benchmarks.md, "Band
+// heights from the blocks that fit").
+constexpr int64_t kAutoFusedWideRows = 3000;
+// auto's range for the fused forward, from the H100 runs of 2026-12-21 (docs/benchmarks.md, "Band heights from
+// the blocks that fit"): with its bands from fused_band_rows it was the fastest forward at W = 512 from 4096 rows
+// (16x3x256x512: 96.8-98.0 us against pixel's 119.3 and term's 115.4; 32x3x256x512: 177.4-178.6 us against
+// term's 187.2), not at 2048 rows and below (pixel's single-pixel passes win there) nor at W = 1242 or 2048.
+constexpr int64_t kAutoFusedForwardRows = 4096;
 
-// auto's choice among the per-pass variants: also what an auto fused backward falls back to where its band does
-// not fit in a block's shared memory (GPUs with less of it than an H100's).
+// auto's choice among the per-pass variants: also what an auto fused forward or backward falls back to where its
+// band does not fit in a block's shared memory (GPUs with less of it than an H100's).
 inline FillMode cuda_fill_mode_unfused(int64_t rows, bool backward) {
   return rows >= (backward ? kAutoTermRowsBackward : kAutoTermRowsForward) ? FillMode::kTerm : FillMode::kPixel;
 }
@@ -89,6 +99,9 @@ inline FillMode cuda_fill_mode(int64_t rows, int64_t W, int F, bool backward) {
     if (backward && F <= kAutoFusedMaxFill &&
         ((W <= kAutoFusedNarrowWidth && rows <= kAutoFusedNarrowRows) ||
          (W <= kAutoFusedWideWidth && rows <= kAutoFusedWideRows)))
+      return FillMode::kFused;
+    if (!backward && F <= kAutoFusedMaxFill && W <= kAutoFusedNarrowWidth && rows >= kAutoFusedForwardRows &&
+        rows <= kAutoFusedNarrowRows)
       return FillMode::kFused;
     return cuda_fill_mode_unfused(rows, backward);
   }

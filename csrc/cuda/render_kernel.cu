@@ -164,9 +164,12 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   const int64_t N = B * H * W;
   if (N == 0) return {out, rdisp, hole, valid};
   const int F = effective_fill_iters(fill_iters, H, W);
-  const FillMode mode = cuda_fill_mode(B * H, W, F, false);
-  if (mode == FillMode::kFused && render_fused(image, disparity, out, rdisp, hole, valid, baseline, F))
-    return {out, rdisp, hole, valid};
+  FillMode mode = cuda_fill_mode(B * H, W, F, false);
+  if (mode == FillMode::kFused) {
+    if (render_fused(image, disparity, out, rdisp, hole, valid, baseline, F)) return {out, rdisp, hole, valid};
+    // beyond the fused kernel's range: auto's per-pass choice, else (fused named) the pixel kernels
+    mode = cuda_fill_is_auto() ? cuda_fill_mode_unfused(B * H, false) : FillMode::kPixel;
+  }
   const bool tiles = mode == FillMode::kTile && F <= kTileMaxFill;  // the tiles read the hole mask, no level map
   const bool bits = mode == FillMode::kBits && F >= 1 && F <= kBitsMaxFill;  // so do the bits kernels
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
