@@ -115,7 +115,6 @@ def main(argv=None):
         sys.exit("pseudostereo._C has no CUDA kernels; see README")
     if args.rounds < 1:
         sys.exit(f"--rounds must be at least 1, got {args.rounds}")
-
     card = torch.cuda.get_device_name(0)
     print(f"## {card} | torch {torch.__version__} | CUDA {torch.version.cuda} | fill_iters={args.fill_iters} | "
           f"median of {args.rounds} interleaved rounds of CUDA-graph replays")

@@ -495,8 +495,9 @@ def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
 @pytest.mark.parametrize("setting", [None, "auto"])
 def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
     """auto, the default (csrc/cuda/launch.cuh): the forward runs the one fused launch for fill_iters <= 8 at
-    W <= 640 from 4096 to 8192 rows (B * H), else term's kernels from 8192 rows and pixel's below; the backward runs the one fused launch for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280
-    up to 3000 rows, else term's kernels from 1536 rows and pixel's below."""
+    W <= 640 from 4096 to 8192 rows (B * H), else term's kernels from 8192 rows and pixel's below; the backward
+    runs the one fused launch for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280 up to 3000 rows,
+    else term's kernels from 1536 rows and pixel's below."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     from torch.profiler import ProfilerActivity, profile

@@ -354,8 +354,8 @@ std::vector<at::Tensor> fwd_band(at::Tensor image, at::Tensor disp, double basel
 
 // The fused forward as render_kernel.cu runs it: one launch of render_fused_kernel with `rows` own rows per band
 // (fused_band_rows' choice for 132 SMs when 0). The outputs and the halo scratch start as NaN (the masks as
-// true), so an entry that the kernel leaves unwritten, or a read of scratch that no pass wrote, shows in the result. Returns
-// rendered, rendered_disparity, hole, valid.
+// true), so an entry that the kernel leaves unwritten, or a read of scratch that no pass wrote, shows in the
+// result. Returns rendered, rendered_disparity, hole, valid.
 std::vector<at::Tensor> fwd_fused(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters,
                                   int64_t rows) {
   check_render_inputs(image, disp, baseline, fill_iters);
