@@ -411,6 +411,50 @@ def test_cuda_matches_cpu_training_size():
 
 
 @pytest.mark.cuda
+@pytest.mark.parametrize("mode", ["fused", "auto"])
+def test_cuda_threads_render_different_widths_at_once(mode, monkeypatch):
+    """Host threads render batches of four widths at once, forward and backward, 20 times each. The fused kernels
+    need more than the default 48 KB of shared memory at these widths, a different amount at each; the raised limit
+    is set once per device and kernel (csrc/cuda/launch.cuh's allow_optin_smem), so no thread's launch meets a
+    limit another thread lowered. Every result equals the CPU kernel's."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    import threading
+
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", mode)
+    shapes = [(2, 3, 48, 512), (2, 3, 48, 1242), (1, 3, 48, 2048), (2, 3, 48, 900)]
+    cases = []
+    for i, shape in enumerate(shapes):
+        image, disp = random_render_inputs(*shape, seed=i)
+        out = kernel(image, disp, 1.0, 4)
+        g, gd = torch.rand_like(image), torch.rand_like(disp)
+        grads = torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, 4)
+        cases.append((image, disp, g, gd, out, grads))
+    errors = []
+
+    def work(i):
+        try:
+            image, disp, g, gd, ref, gref = cases[i]
+            image, disp, g, gd = image.cuda(), disp.cuda(), g.cuda(), gd.cuda()
+            for _ in range(20):
+                out = kernel(image, disp, 1.0, 4)
+                grads = torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, 4)
+            torch.cuda.synchronize()
+            assert_same(out, ref, where=f"thread {i}, {shapes[i]}")
+            for a, b in zip(grads, gref):
+                torch.testing.assert_close(a.cpu(), b, rtol=TOL[b.dtype], atol=TOL[b.dtype])
+        except Exception as e:  # reported below, from the main thread
+            errors.append(f"{shapes[i]}: {e!r}")
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(len(shapes))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+
+
+@pytest.mark.cuda
 def test_cuda_64bit_offsets():
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")

@@ -129,10 +129,33 @@ inline int64_t cuda_band_rows() {
 }
 
 #if defined(__CUDACC__)
+// Raises `kernel`'s dynamic shared-memory limit on the current device to the most it may have: the device's most
+// for one block (cudaDevAttrMaxSharedMemoryPerBlockOptin) less the kernel's static shared memory (a larger value is
+// invalid), once per device and kernel, so that any launch or occupancy query within it is valid; every kernel that
+// may need more than the default 48 KB calls it before its launch. Setting the limit to each launch's size instead
+// would let two host threads launching one kernel with different sizes undo each other's limit between setting it
+// and launching.
+template <typename Kernel>
+void allow_optin_smem(Kernel kernel) {
+  using Key = std::tuple<int, const void*>;
+  static std::mutex mutex;
+  static std::map<Key, bool> done;
+  const int device = c10::cuda::current_device();
+  const Key key{device, reinterpret_cast<const void*>(kernel)};
+  const std::lock_guard<std::mutex> lock(mutex);
+  if (done.count(key)) return;
+  int optin = 0;
+  C10_CUDA_CHECK(cudaDeviceGetAttribute(&optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, device));
+  cudaFuncAttributes attributes{};
+  C10_CUDA_CHECK(cudaFuncGetAttributes(&attributes, kernel));
+  const int dynamic_max = optin - static_cast<int>(attributes.sharedSizeBytes);
+  C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize, dynamic_max));
+  done[key] = true;
+}
+
 // Blocks of `kernel` (threads a block, smem bytes of dynamic shared memory) that fit on one SM of the current
-// device, 0 beyond smem_optin; first raises the kernel's dynamic shared-memory limit when it needs more than the
-// default 48 KB. Cached per device, kernel, threads and smem: fused_band_rows asks for up to kFusedMaxBandRows
-// sizes at every launch.
+// device, 0 beyond smem_optin. Cached per device, kernel, threads and smem: fused_band_rows asks for up to
+// kFusedMaxBandRows sizes at every launch.
 template <typename Kernel>
 int fused_blocks_per_sm(Kernel kernel, int threads, size_t smem, int smem_optin) {
   if (smem > static_cast<size_t>(smem_optin)) return 0;
@@ -145,8 +168,7 @@ int fused_blocks_per_sm(Kernel kernel, int threads, size_t smem, int smem_optin)
     const auto it = cache.find(key);
     if (it != cache.end()) return it->second;
   }
-  if (smem > 48 * 1024)
-    C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize, static_cast<int>(smem)));
+  allow_optin_smem(kernel);
   int per_sm = 0;
   C10_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kernel, threads, smem));
   const std::lock_guard<std::mutex> lock(mutex);
@@ -155,16 +177,12 @@ int fused_blocks_per_sm(Kernel kernel, int threads, size_t smem, int smem_optin)
   return per_sm;
 }
 
-// The grid of a fused kernel (fused_forward.cuh, fused_backward.cuh): the blocks that fit on the GPU at once, at
-// least one and at most `bands` (each block loops over bands, with scratch of its own); first sets the kernel's
-// dynamic shared-memory limit to smem when it needs more than the default 48 KB (launches with smem must not
-// exceed it).
+// The grid of a fused kernel (fused_forward.cuh, fused_backward.cuh) launched with smem <= smem_optin bytes: the
+// blocks that fit on the GPU at once, at least one and at most `bands` (each block loops over bands, with scratch
+// of its own).
 template <typename Kernel>
-int64_t fused_grid(Kernel kernel, size_t smem, int threads, int64_t bands, int sms) {
-  if (smem > 48 * 1024)
-    C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize, static_cast<int>(smem)));
-  int per_sm = 0;
-  C10_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kernel, threads, smem));
+int64_t fused_grid(Kernel kernel, size_t smem, int smem_optin, int threads, int64_t bands, int sms) {
+  const int per_sm = fused_blocks_per_sm(kernel, threads, smem, smem_optin);
   return std::max<int64_t>(1, std::min<int64_t>(bands, int64_t(std::max(per_sm, 1)) * sms));
 }
 #endif

@@ -162,7 +162,7 @@ bool render_backward_fused(const at::Tensor& grad, const at::Tensor& grad_d, con
       });
       if (L.smem > static_cast<size_t>(smem_optin)) return;
       fits = true;
-      const int64_t grid = fused_grid(kernel, L.smem, kFusedThreads, L.bands, sms);
+      const int64_t grid = fused_grid(kernel, L.smem, smem_optin, kFusedThreads, L.bands, sms);
       const at::Tensor st = at::empty({F > 0 ? grid * L.term_rows * C * W : 0},
                                       grad.options().dtype(c10::CppTypeToScalarType<img_acc>::value));
       const at::Tensor st_d = at::empty({F > 0 ? grid * L.term_rows * W : 0},
@@ -270,8 +270,7 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
               const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, 2 * F + 1);
               auto fill = fill_bits_backward_kernel<img_t, disp_t>;
               if (L.smem > 48 * 1024)
-                C10_CUDA_CHECK(cudaFuncSetAttribute(fill, cudaFuncAttributeMaxDynamicSharedMemorySize,
-                                                    static_cast<int>(L.smem)));
+                allow_optin_smem(fill);
               fill<<<L.grid, kBitsThreads, L.smem, stream>>>(
                   grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), e_p, ed_p, hole.data_ptr<bool>(),
                   flags.data_ptr<uint8_t>(), B, C, H, W, F, L.values_bytes, L.slot);
@@ -310,8 +309,7 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
             const at::Tensor st_d = at::empty({band.bands * band.halo_rows * W}, e_disp.options());
             auto fill = fill_band_backward_kernel<img_t, disp_t>;
             if (band.smem > 48 * 1024)
-              C10_CUDA_CHECK(cudaFuncSetAttribute(fill, cudaFuncAttributeMaxDynamicSharedMemorySize,
-                                                  static_cast<int>(band.smem)));
+              allow_optin_smem(fill);
             fill<<<blocks_for(band.bands, 1), kBandThreads, band.smem, stream>>>(
                 grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), disparity.data_ptr<disp_t>(),
                 valid.data_ptr<bool>(), hd.data_ptr<uint8_t>(), hl.list.data_ptr<int>(), hl.count.data_ptr<int>(),

@@ -135,7 +135,7 @@ bool render_fused(const at::Tensor& image, const at::Tensor& disparity, at::Tens
       });
       if (L.smem > static_cast<size_t>(smem_optin)) return;
       fits = true;
-      const int64_t grid = fused_grid(kernel, L.smem, kFusedThreads, L.bands, sms);
+      const int64_t grid = fused_grid(kernel, L.smem, smem_optin, kFusedThreads, L.bands, sms);
       const int64_t side = F > 0 ? 2 * (F - 1) : 0;
       const at::Tensor simg = at::empty({grid * side * C * W}, image.options());
       const at::Tensor sdisp = at::empty({grid * side * W}, disparity.options());
@@ -216,8 +216,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
       auto kernel = splat_rows_kernel<img_t, disp_t>;
       const size_t smem = splat_smem_bytes(W, use_smem);
       if (smem > 48 * 1024)
-        C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize,
-                                            static_cast<int>(smem)));
+        allow_optin_smem(kernel);
       kernel<<<grid_rows, threads, smem, stream>>>(
           image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
           hole.data_ptr<bool>(), valid.data_ptr<bool>(),
@@ -230,8 +229,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
         const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, F);
         auto fill = fill_bits_kernel<img_t, disp_t>;
         if (L.smem > 48 * 1024)
-          C10_CUDA_CHECK(cudaFuncSetAttribute(fill, cudaFuncAttributeMaxDynamicSharedMemorySize,
-                                              static_cast<int>(L.smem)));
+          allow_optin_smem(fill);
         fill<<<L.grid, kBitsThreads, L.smem, stream>>>(image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(),
                                                        out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
                                                        hole.data_ptr<bool>(), B, C, H, W, F, L.values_bytes, L.slot);
@@ -251,8 +249,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
       if (use_band) {
         auto fill = fill_band_kernel<img_t, disp_t>;
         if (band.smem > 48 * 1024)
-          C10_CUDA_CHECK(cudaFuncSetAttribute(fill, cudaFuncAttributeMaxDynamicSharedMemorySize,
-                                              static_cast<int>(band.smem)));
+          allow_optin_smem(fill);
         fill<<<blocks_for(band.bands, 1), kBandThreads, band.smem, stream>>>(
             hole.data_ptr<bool>(), hd.data_ptr<uint8_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
             band_img.data_ptr<img_t>(), band_disp.data_ptr<disp_t>(), hl.list.data_ptr<int>(),
