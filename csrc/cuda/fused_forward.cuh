@@ -42,11 +42,14 @@ namespace pseudostereo {
 // larger values use the pixel kernels.
 constexpr int kFusedMaxFill = 8;
 constexpr int64_t kFusedMaxWidth = 65535;
-// 8 warps; __launch_bounds__(kFusedThreads, 3) holds the kernel to 80 registers a thread (ptxas -v, sm_90: float
-// spills 8 bytes, half and bfloat16 44, double 152, none of it in the column loops), so 3 blocks share an SM.
-// Without the bound the float kernel takes 104 since the planes' loads are batched (2 blocks an SM); a bound of 4
-// blocks (64) spills more.
+// 8 warps; __launch_bounds__(kFusedThreads, kFusedForwardBlocks) holds the kernel to 80 registers a thread, so 3
+// blocks share an SM (ptxas, sm_90, float: 8 bytes spilled until 2026-12-21; 176 since the passes load a batch of
+// planes at once, mostly long-lived values of the band loop, and the kernel was still 15-17 % faster at W <= 1242:
+// docs/benchmarks.md, "The fused forward's passes, a batch of planes at once"). Without the bound the float
+// kernel takes 104 since the splat's planes are batched (2 blocks an SM); a bound of 4 blocks (64) was 14-26 %
+// slower on the H100 (2026-12-21).
 constexpr int kFusedThreads = 256;
+constexpr int kFusedForwardBlocks = 3;
 constexpr uint16_t kFusedNoSource = 0xffffu;
 // the columns a lane of the splat handles at once (render_fused_kernel, step 1)
 constexpr int kFusedSplatBatch = 4;
@@ -179,7 +182,7 @@ struct FusedMasks {
 // simg: [grid, 2 (F - 1), C, W] and sdisp: [grid, 2 (F - 1), W], the filled halo values of the band a block is
 // on (Band's halo rows; only the entries of filled holes are written and read).
 template <typename img_t, typename disp_t>
-__global__ void __launch_bounds__(kFusedThreads, 3)
+__global__ void __launch_bounds__(kFusedThreads, kFusedForwardBlocks)
 render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp, img_t* out, disp_t* rdisp,
                     bool* __restrict__ hole, bool* __restrict__ valid, img_t* simg, disp_t* sdisp, int64_t B,
                     int64_t C, int64_t H, int64_t W, float baseline, int F, int64_t R, int64_t bands_per_image,
@@ -316,28 +319,60 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
             const int64_t rr = r + nb_dy(i), xx = x + nb_dx(i);
             if (rr >= 0 && rr < D.n_rows && xx >= 0 && xx < W && D.has_level(k - 1, rr, xx)) m |= 1u << i;
           }
-          // neighbour i's value in plane c (of C) of `own` ([B, C, H, W]) or of the halo: the winner's source
-          // pixel of `src` when landed (k = 1), the block's scratch when filled
-          auto value = [&](auto* own_v, const auto* src, auto* halo_v, int64_t planes, int64_t c, int i) {
-            const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
-            if (band.dist(yy) == 0) return own_v[((b * planes + c) * H + yy) * W + xx];
-            if (k == 1) return src[(b * planes + c) * HW + yy * W + winner_row(yy)[xx]];
-            return band.row(own_v, halo_v, blockIdx.x, planes, c, H, W, yy)[xx];
-          };
-          const img_acc ni = static_cast<img_acc>(popcount8(m));
-          for (int64_t c = 0; c < C; ++c) {
-            img_acc s = img_acc(0);
+          // The neighbours' values, from three rows y - 1, y, y + 1: the outputs at the band's own rows, the
+          // winners' source pixels at landed halo pixels (k = 1), the block's scratch at filled halo pixels. Per
+          // row, the address of plane c0 and the stride between planes, so that a batch of planes costs one
+          // address per neighbour. The planes go in batches of kFusedPlaneBatch, the disparity with the first, and
+          // every load of a batch is issued before its stores: a store to `out` may alias a later load as far as
+          // the compiler knows, so one plane at a time waited for memory once per plane (no value is read in the
+          // pass that writes it).
+          const int n_nb = popcount8(m);
+          for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
+            const img_t* irow[3];
+            const disp_t* drow[3];
+            unsigned via_winner = 0u, in_scratch = 0u;  // bit ry
             PS_UNROLL
-            for (int i = 0; i < 8; ++i)
-              if ((m >> i) & 1u) s += static_cast<img_acc>(value(out, image, simg, C, c, i));
-            band.row(out, simg, blockIdx.x, C, c, H, W, y)[x] = static_cast<img_t>(s / ni);
+            for (int ry = 0; ry < 3; ++ry) {
+              const int64_t yy = y + ry - 1;
+              if (band.dist(yy) == 0) {
+                irow[ry] = out + ((b * C + c0) * H + yy) * W;
+                drow[ry] = rdisp + b * HW + yy * W;
+              } else if (k == 1) {
+                irow[ry] = image + (b * C + c0) * HW + yy * W;
+                drow[ry] = disp + b * HW + yy * W;
+                via_winner |= 1u << ry;
+              } else {
+                const int64_t h = static_cast<int64_t>(blockIdx.x) * 2 * band.side + band.halo(yy);
+                irow[ry] = simg + (h * C + c0) * W;
+                drow[ry] = sdisp + h * W;
+                in_scratch |= 1u << ry;
+              }
+            }
+            img_acc s[kFusedPlaneBatch];
+            PS_UNROLL
+            for (int p = 0; p < kFusedPlaneBatch; ++p) s[p] = img_acc(0);
+            disp_acc sd = disp_acc(0);
+            PS_UNROLL
+            for (int i = 0; i < 8; ++i) {
+              if (!((m >> i) & 1u)) continue;
+              const int ry = nb_dy(i) + 1;
+              const int64_t xx = x + nb_dx(i);
+              const int64_t col = (via_winner >> ry) & 1u ? static_cast<int64_t>(winner_row(y + ry - 1)[xx]) : xx;
+              const int64_t stride = (in_scratch >> ry) & 1u ? W : HW;
+              PS_UNROLL
+              for (int p = 0; p < kFusedPlaneBatch; ++p)
+                if (c0 + p < C) s[p] += static_cast<img_acc>(irow[ry][col + p * stride]);
+              if (c0 == 0) sd += static_cast<disp_acc>(drow[ry][col]);
+            }
+
+            PS_UNROLL
+            for (int p = 0; p < kFusedPlaneBatch; ++p)
+              if (c0 + p < C)
+                band.row(out, simg, blockIdx.x, C, c0 + p, H, W, y)[x] =
+                    static_cast<img_t>(s[p] / static_cast<img_acc>(n_nb));
+            if (c0 == 0)
+              band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] = static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
           }
-          const disp_acc nd = static_cast<disp_acc>(popcount8(m));
-          disp_acc s = disp_acc(0);
-          PS_UNROLL
-          for (int i = 0; i < 8; ++i)
-            if ((m >> i) & 1u) s += static_cast<disp_acc>(value(rdisp, disp, sdisp, 1, 0, i));
-          band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] = static_cast<disp_t>(s / nd);
         }
         __syncthreads();  // the next pass reads these values and rewrites the list
       }
