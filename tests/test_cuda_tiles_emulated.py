@@ -76,7 +76,7 @@ def harness(tmp_path_factory):
 @pytest.mark.parametrize("setting", [None, "", "auto"])
 def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
     """The CUDA default, auto (launch.cuh's own function, compiled for the host): the forward picks fused for
-    fill_iters <= 8 at W <= 640 from 4096 to 8192 rows (B * H), else term from kAutoTermRowsForward = 8192 rows and
+    fill_iters <= 8 at W <= 640 from 1536 to 8192 rows (B * H), else term from kAutoTermRowsForward = 8192 rows and
     pixel below; the backward picks fused for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280 up to
     3000 rows, else term from kAutoTermRowsBackward = 1536 rows and pixel below."""
     if setting is None:
@@ -86,8 +86,8 @@ def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
     for rows, fwd in ((1, "pixel"), (750, "pixel"), (8191, "pixel"), (8192, "term"), (1 << 40, "term")):
         for w, f in ((1242, 4), (1242, 8), (4096, 16), (641, 0)):
             assert harness.fill_mode(rows, w, f, False) == fwd, (rows, w, f)
-    for rows, w, f, fwd in ((1, 64, 4, "pixel"), (2048, 512, 4, "pixel"), (4095, 512, 4, "pixel"),
-                            (4096, 512, 4, "fused"), (8192, 640, 8, "fused"), (8192, 512, 0, "fused"),
+    for rows, w, f, fwd in ((1, 64, 4, "pixel"), (1535, 512, 4, "pixel"), (1536, 512, 4, "fused"),
+                            (2048, 512, 4, "fused"), (4096, 512, 4, "fused"), (8192, 640, 8, "fused"), (8192, 512, 0, "fused"),
                             (8193, 512, 4, "term"), (4096, 512, 9, "pixel"), (8192, 512, 16, "term"),
                             (4096, 641, 4, "pixel"), (1 << 40, 64, 4, "term")):
         assert harness.fill_mode(rows, w, f, False) == fwd, (rows, w, f)

@@ -76,11 +76,14 @@ constexpr int64_t kAutoFusedWideWidth = 1280;
 // backward took 243.7-244.8 us at 8x3x375x1242 (3000 rows) against term's 335.2-337.3 (docs/benchmarks.md, "Band
 // heights from the blocks that fit").
 constexpr int64_t kAutoFusedWideRows = 3000;
-// auto's range for the fused forward, from the H100 runs of 2026-12-21 (docs/benchmarks.md, "Band heights from
-// the blocks that fit"): with its bands from fused_band_rows it was the fastest forward at W = 512 from 4096 rows
+// auto's range for the fused forward. From the H100 runs of 2026-12-21 (docs/benchmarks.md, "Band heights from the
+// blocks that fit"), with its bands from fused_band_rows, it was the fastest forward at W = 512 from 4096 rows
 // (16x3x256x512: 96.8-98.0 us against pixel's 119.3 and term's 115.4; 32x3x256x512: 177.4-178.6 us against
-// term's 187.2), not at 2048 rows and below (pixel's single-pixel passes win there) nor at W = 1242 or 2048.
-constexpr int64_t kAutoFusedForwardRows = 4096;
+// term's 187.2) and neither at W = 1242 nor at 2048. Since its passes load a batch of planes before their stores
+// (2026-12-22, H200, "The fused forward's passes, a batch of planes at once") it is also the fastest at W = 512
+// from 1536 rows (6x3x256x512: 49.6 us against pixel's 55.8; 8x3x256x512: 58.9 against 64.5), not at 1024 rows
+// (46.3 against 43.5).
+constexpr int64_t kAutoFusedForwardRows = 1536;
 
 // auto's choice among the per-pass variants: also what an auto fused forward or backward falls back to where its
 // band does not fit in a block's shared memory (GPUs with less of it than an H100's).
