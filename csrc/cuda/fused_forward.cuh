@@ -42,14 +42,15 @@ namespace pseudostereo {
 // larger values use the pixel kernels.
 constexpr int kFusedMaxFill = 8;
 constexpr int64_t kFusedMaxWidth = 65535;
-// 8 warps; __launch_bounds__(kFusedThreads, kFusedForwardBlocks) holds the kernel to 80 registers a thread, so 3
-// blocks share an SM (ptxas, sm_90, float: 8 bytes spilled until 2026-12-21; 176 since the passes load a batch of
-// planes at once, mostly long-lived values of the band loop, and the kernel was still 15-17 % faster at W <= 1242:
-// docs/benchmarks.md, "The fused forward's passes, a batch of planes at once"). Without the bound the float
-// kernel takes 104 since the splat's planes are batched (2 blocks an SM); a bound of 4 blocks (64) was 14-26 %
-// slower on the H100 (2026-12-21).
+// 8 warps; __launch_bounds__(kFusedThreads, kFusedForwardBlocks) holds the kernel to 128 registers a thread, so 2
+// blocks share an SM (ptxas, sm_90, float: 128 registers, nothing spilled). Until 2026-12-22 the bound was 3 blocks
+// (80 registers): 8 bytes spilled, and 176 once the passes loaded a batch of planes at once, mostly long-lived
+// values of the band loop. With the batched passes, 2 blocks without spills were faster than 3 with them at every
+// shape measured on an H200 (docs/benchmarks.md, "The fused forward's passes, a batch of planes at once"): 42.5
+// against 57.6 us at 8x3x256x512, 63.6 against 80.0 at 2x3x375x1242. A bound of 4 blocks (64 registers) was 14-26 %
+// slower than 3 on the H100 (2026-12-21).
 constexpr int kFusedThreads = 256;
-constexpr int kFusedForwardBlocks = 3;
+constexpr int kFusedForwardBlocks = 2;
 constexpr uint16_t kFusedNoSource = 0xffffu;
 // the columns a lane of the splat handles at once (render_fused_kernel, step 1)
 constexpr int kFusedSplatBatch = 4;

@@ -32,7 +32,8 @@ int h200_blocks_per_sm(int64_t by_registers, size_t smem) {
   return static_cast<int>(std::min<size_t>(by_registers, sm_bytes / (smem + reserved)));
 }
 
-// fused_band_rows' blocks an SM in the emulated launches: 3, as the fused kernels at 80 registers on an H200.
+// fused_band_rows' blocks an SM in the emulated launches: 3 (on an H200 the fused forward holds 2 since 2026-12-22,
+// the fused backward 4); the band height only partitions the work, the results are the same for any.
 int emulated_fused_blocks_per_sm(size_t smem) { return h200_blocks_per_sm(3, smem); }
 
 // The own rows fused_launch (backward: fused_backward_launch) chooses for a [B, ., H, W] launch on `sms` SMs that
