@@ -335,18 +335,14 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
             PS_UNROLL
             for (int ry = 0; ry < 3; ++ry) {
               const int64_t yy = y + ry - 1;
-              if (band.dist(yy) == 0) {
-                irow[ry] = out + ((b * C + c0) * H + yy) * W;
-                drow[ry] = rdisp + b * HW + yy * W;
-              } else if (k == 1) {
+              if (band.dist(yy) != 0 && k == 1) {
                 irow[ry] = image + (b * C + c0) * HW + yy * W;
                 drow[ry] = disp + b * HW + yy * W;
                 via_winner |= 1u << ry;
               } else {
-                const int64_t h = static_cast<int64_t>(blockIdx.x) * 2 * band.side + band.halo(yy);
-                irow[ry] = simg + (h * C + c0) * W;
-                drow[ry] = sdisp + h * W;
-                in_scratch |= 1u << ry;
+                irow[ry] = band.row(out, simg, blockIdx.x, C, c0, H, W, yy);
+                drow[ry] = band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, yy);
+                if (band.dist(yy) != 0) in_scratch |= 1u << ry;
               }
             }
             img_acc s[kFusedPlaneBatch];
@@ -365,7 +361,6 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
                 if (c0 + p < C) s[p] += static_cast<img_acc>(irow[ry][col + p * stride]);
               if (c0 == 0) sd += static_cast<disp_acc>(drow[ry][col]);
             }
-
             PS_UNROLL
             for (int p = 0; p < kFusedPlaneBatch; ++p)
               if (c0 + p < C)

@@ -8,6 +8,7 @@
 #if defined(__CUDACC__)
 #include <map>
 #include <mutex>
+#include <set>
 #include <tuple>
 #endif
 
@@ -142,7 +143,7 @@ template <typename Kernel>
 void allow_optin_smem(Kernel kernel) {
   using Key = std::tuple<int, const void*>;
   static std::mutex mutex;
-  static std::map<Key, bool> done;
+  static std::set<Key> done;
   const int device = c10::cuda::current_device();
   const Key key{device, reinterpret_cast<const void*>(kernel)};
   const std::lock_guard<std::mutex> lock(mutex);
@@ -153,7 +154,7 @@ void allow_optin_smem(Kernel kernel) {
   C10_CUDA_CHECK(cudaFuncGetAttributes(&attributes, kernel));
   const int dynamic_max = optin - static_cast<int>(attributes.sharedSizeBytes);
   C10_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize, dynamic_max));
-  done[key] = true;
+  done.insert(key);
 }
 
 // Blocks of `kernel` (threads a block, smem bytes of dynamic shared memory) that fit on one SM of the current
