@@ -3,7 +3,7 @@
 //
 // One block per band of R own image rows (all W columns), as the fused forward (fused_forward.cuh):
 //   1. the landed pixels of the band's rows and of 2F rows above and below, as a bit mask (one warp per row, a
-//      ballot over the hole mask), grown by one pixel per step into D_1..D_F as in the forward: a pixel's level is
+//      ballot over the hole mask), grown into D_1..D_F in one step as in the forward: a pixel's level is
 //      the first k with its bit in D_k;
 //   2. passes k = F..1: each level-k pixel at most k rows outside the band stores its term, (its gradient + the
 //      terms of its level-(k+1) neighbours) / its number of level-(k-1) neighbours (render_common.h's
@@ -129,13 +129,21 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       __syncthreads();
       D.grow(F);
       // 2. the terms, k = F..1
-      for (int k = F; k >= 1; --k) {
-        D.list_level(
-            k, counts + k, list, [&](int64_t r) { return band.dist(l0 + r) <= k; },
+      // (level k's list at the front of the list buffer when F - k is even, else at its end; pass k lists level
+      // k - 1 while it computes level k's terms, so one barrier ends both)
+      const int64_t cap = term_rows * W;
+      auto list_at = [&](int k) {
+        D.list_level_at(
+            k, counts + k, list, cap, (F - k) % 2 == 0, [&](int64_t r) { return band.dist(l0 + r) <= k; },
             [&](int64_t r, int64_t x) { return static_cast<uint32_t>((l0 + r - (y0 - F)) * W + x); });
+      };
+      list_at(F);
+      __syncthreads();
+      for (int k = F; k >= 1; --k) {
         const int n = counts[k];
+        const uint32_t* const lk = FusedMasks::listed(list, cap, (F - k) % 2 == 0, n);
         for (int j = threadIdx.x; j < n; j += blockDim.x) {
-          const int64_t tr = list[j] / W, x = list[j] - tr * W, y = y0 - F + tr;
+          const int64_t tr = lk[j] / W, x = lk[j] - tr * W, y = y0 - F + tr;
           const uint32_t below = neighbours_at(k - 1, y, x);
           const uint32_t above = k < F ? neighbours_at(k + 1, y, x) : 0u;
           // fill_backward_term's arithmetic: (gradient + the neighbour sum of the terms above) x 1 / count below
@@ -155,7 +163,8 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
           for (int64_t c = 0; c < C; ++c) term(grad, sterm, C, c, img_acc(0));
           term(grad_d, sterm_d, 1, 0, disp_acc(0));
         }
-        __syncthreads();  // the next pass reads these terms and rewrites the list
+        if (k > 1) list_at(k - 1);
+        __syncthreads();  // the next pass reads these terms and the list of its level
       }
     }
     // 3. the gather at the band's own source pixels, kFusedSplatBatch of them a thread at once: their valid bits and

@@ -11,16 +11,18 @@
 //      as its source pixel (what it keeps when no pass reaches it; 0 when fill_iters is 0); at every row it keeps
 //      the landed pixels as a bit mask (one 32-bit word per 32 columns) and, at the halo rows, each target's
 //      winning source column (16 bits), the value a landed halo pixel has;
-//   2. the levels: D_0 = landed, D_k = D_(k-1) grown by one pixel in the 8 directions (word shifts and ORs);
-//      a pixel's level is the first k with its bit in D_k (its chessboard distance to a landed pixel);
+//   2. the levels: D_0 = landed, D_k = D_0 grown by k pixels in the 8 directions, all k in one step (word shifts
+//      and ORs, FusedMasks::grow); a pixel's level is the first k with its bit in D_k (its chessboard distance to
+//      a landed pixel);
 //   3. pass k = 1..F: the level-k pixels at most F - k rows outside the band (a level-k pixel's level-(k-1)
-//      neighbours are at most one row further out) are listed in shared memory and take the mean of their
+//      neighbours are at most one row further out) are listed in shared memory (by pass k - 1, level 1's after
+//      step 2; FusedMasks::list_level_at) and take the mean of their
 //      level-(k-1) neighbours: the outputs at the band's own rows (written by this block in step 1 or pass
 //      k - 1), the winners' values at landed halo pixels, and scratch of this block's own at filled halo pixels.
 // The levels of halo rows are computed from the rows the block has, which may miss a landed pixel beyond them;
 // a pixel e rows outside the band is used only where its level is at most F - e, and such a level only needs
 // pixels within F rows of the band, so every level used is exact. __syncthreads separates the steps and the
-// passes, which makes a step's global and shared writes visible to the next; no value is read in the pass that
+// passes (one barrier ends a pass and the listing of the next level), which makes a step's global and shared writes visible to the next; no value is read in the pass that
 // writes it. The sums run in neighbour order in the op's accumulation type and are stored in the value dtype,
 // as render_common.h's fill_mean does, so the result is bitwise the CPU kernel's.
 //
@@ -141,42 +143,58 @@ struct FusedMasks {
     const uint32_t bit = 1u << (x & 31);
     return (row(j, r)[w] & bit) != 0u && (j == 0 || (row(j - 1, r)[w] & bit) == 0u);
   }
-  // D_1..D_F from D_0: each grown by one pixel in the 8 directions (word shifts and ORs), within the rows and the
-  // image's columns; block-wide, each step ending with a barrier
+  // D_1..D_F from D_0 in one step, one barrier at its end. D_k is what growing D_0 by one pixel in the 8 directions
+  // k times within the rows and the image's columns gives: D_0 dilated by the square of side 2k + 1, clipped to
+  // that rectangle (a king's path between two of its pixels stays in it). The square is separable: a word's OR
+  // over rows r - k .. r + k (of it and its two neighbour words), then within k columns (k <= kFusedMaxFill < 32,
+  // so the neighbour words hold every column in reach). It was F steps of one pixel, each ending with a barrier.
   __device__ __forceinline__ void grow(int F) const {
-    for (int k = 1; k <= F; ++k) {
-      for (int64_t i = threadIdx.x; i < n_rows * words; i += blockDim.x) {
-        const int64_t r = i / words, w = i - r * words;
-        uint32_t grown = 0u;
-        for (int64_t rr = r - 1; rr <= r + 1; ++rr) {
-          if (rr < 0 || rr >= n_rows) continue;
-          const uint32_t* const m = row(k - 1, rr);
-          const uint32_t c = m[w], left = w > 0 ? m[w - 1] : 0u, right = w + 1 < words ? m[w + 1] : 0u;
-          grown |= c | (c << 1) | (left >> 31) | (c >> 1) | (right << 31);
-        }
+    for (int64_t i = threadIdx.x; i < n_rows * words; i += blockDim.x) {
+      const int64_t r = i / words, w = i - r * words;
+      uint32_t vl = 0u, vc = 0u, vr = 0u;  // the OR of D_0's rows in reach, words w - 1, w, w + 1
+      auto add_row = [&](int64_t rr) {
+        if (rr < 0 || rr >= n_rows) return;
+        const uint32_t* const m = row(0, rr);
+        vc |= m[w];
+        if (w > 0) vl |= m[w - 1];
+        if (w + 1 < words) vr |= m[w + 1];
+      };
+      add_row(r);
+      for (int k = 1; k <= F; ++k) {
+        add_row(r - k);
+        add_row(r + k);
+        uint32_t grown = vc;
+        for (int s = 1; s <= k; ++s) grown |= (vc << s) | (vl >> (32 - s)) | (vc >> s) | (vr << (32 - s));
         row(k, 0)[i] = grown & fused_column_bits(w, W);
       }
-      __syncthreads();
     }
+    __syncthreads();
   }
-  // Lists entry(r, x) for every level-k pixel of the rows r with keep(r) at list[0 .. *count) (any order; *count
-  // starts at 0), then a barrier.
+  // Lists entry(r, x) for every level-k pixel of the rows r with keep(r) (any order; *count starts at 0): at
+  // list[0 .. *count) when `front`, else at list[cap - *count .. cap). No barrier: a pass lists the next level's
+  // pixels at the other end while it reads its own, and the two levels' pixels are distinct pixels of the rows, so
+  // with cap at least the rows' pixels they never overlap.
   template <typename Keep, typename Entry>
-  __device__ __forceinline__ void list_level(int k, int* count, uint32_t* list, const Keep& keep,
-                                             const Entry& entry) const {
+  __device__ __forceinline__ void list_level_at(int k, int* count, uint32_t* list, int64_t cap, bool front,
+                                                const Keep& keep, const Entry& entry) const {
     for (int64_t i = threadIdx.x; i < n_rows * words; i += blockDim.x) {
       const int64_t r = i / words, w = i - r * words;
       if (!keep(r)) continue;
       uint32_t todo = row(k, 0)[i] & ~row(k - 1, 0)[i];
       if (todo == 0u) continue;
-      int at = atomicAdd(count, __popc(todo));
+      const int n = __popc(todo);
+      int64_t at = atomicAdd(count, n);
+      if (!front) at = cap - at - n;
       while (todo != 0u) {
         const int j = __ffs(static_cast<int>(todo)) - 1;
         todo &= todo - 1u;
         list[at++] = entry(r, 32 * w + j);
       }
     }
-    __syncthreads();
+  }
+  // The start of level k's list written by list_level_at with `front`, once *count is final.
+  PS_HD static const uint32_t* listed(const uint32_t* list, int64_t cap, bool front, int count) {
+    return front ? list : list + cap - count;
   }
 };
 
@@ -306,14 +324,21 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
     if (F > 0) {
       // 2. the levels
       D.grow(F);
-      // 3. the passes
-      for (int k = 1; k <= F; ++k) {
-        D.list_level(
-            k, counts + k, list, [&](int64_t r) { return band.dist(l0 + r) <= F - k; },
+      // 3. the passes. Level k's list is at the front of the list buffer for odd k, at its end for even k; pass k
+      // lists level k + 1 while it fills level k, so one barrier ends both
+      const int64_t cap = D.n_rows * W;
+      auto list_at = [&](int k) {
+        D.list_level_at(
+            k, counts + k, list, cap, k % 2 == 1, [&](int64_t r) { return band.dist(l0 + r) <= F - k; },
             [&](int64_t r, int64_t x) { return static_cast<uint32_t>(r * W + x); });
+      };
+      list_at(1);
+      __syncthreads();
+      for (int k = 1; k <= F; ++k) {
         const int n = counts[k];
+        const uint32_t* const lk = FusedMasks::listed(list, cap, k % 2 == 1, n);
         for (int j = threadIdx.x; j < n; j += blockDim.x) {
-          const int64_t r = list[j] / W, x = list[j] - r * W, y = l0 + r;
+          const int64_t r = lk[j] / W, x = lk[j] - r * W, y = l0 + r;
           uint32_t m = 0u;
           PS_UNROLL
           for (int i = 0; i < 8; ++i) {
@@ -370,7 +395,8 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
               band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] = static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
           }
         }
-        __syncthreads();  // the next pass reads these values and rewrites the list
+        if (k < F) list_at(k + 1);
+        __syncthreads();  // the next pass reads these values and the list of its level
       }
     }
     // the next band rewrites the keys, masks and counts (without F, nothing read them after the barrier above)
