@@ -22,9 +22,10 @@
 // The levels of halo rows are computed from the rows the block has, which may miss a landed pixel beyond them;
 // a pixel e rows outside the band is used only where its level is at most F - e, and such a level only needs
 // pixels within F rows of the band, so every level used is exact. __syncthreads separates the steps and the
-// passes (one barrier ends a pass and the listing of the next level), which makes a step's global and shared writes visible to the next; no value is read in the pass that
-// writes it. The sums run in neighbour order in the op's accumulation type and are stored in the value dtype,
-// as render_common.h's fill_mean does, so the result is bitwise the CPU kernel's.
+// passes (one barrier ends a pass and the listing of the next level), which makes a step's global and shared
+// writes visible to the next; no value is read in the pass that writes it. The sums run in neighbour order in the
+// op's accumulation type and are stored in the value dtype, as render_common.h's fill_mean does, so the result is
+// bitwise the CPU kernel's.
 //
 // Compiles for the host too (tests/emulated_cuda), where the grid-stride band loop runs every band in one block.
 #pragma once
@@ -54,8 +55,11 @@ constexpr int64_t kFusedMaxWidth = 65535;
 constexpr int kFusedThreads = 256;
 constexpr int kFusedForwardBlocks = 2;
 constexpr uint16_t kFusedNoSource = 0xffffu;
-// the columns a lane of the splat handles at once (render_fused_kernel, step 1)
+// the columns a lane handles at once: kFusedSplatBatch in the backward's landed masks and gather
+// (render_fused_backward_kernel, held to 64 registers), kFusedForwardSplatBatch in the forward's splat (step 1;
+// 128 registers at 2 blocks an SM: 8 columns take 124, no spills; 16 spill 304 bytes)
 constexpr int kFusedSplatBatch = 4;
+constexpr int kFusedForwardSplatBatch = 8;
 // the image planes whose winners' values a lane of the splat loads at once (3: RGB in one round)
 constexpr int kFusedPlaneBatch = 3;
 
@@ -228,9 +232,10 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
     auto winner_row = [&](int64_t y) { return winners + (y < band.y0 ? band.y0 - 1 - y : F + y - band.y1) * W; };
     if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
 
-    // 1. the splat, a warp per row. A lane's columns go in batches of kFusedSplatBatch, each batch's global loads
-    // issued before any of its atomics or stores, so one warp keeps several loads in flight (a warp has a whole
-    // row, 16 columns a lane at W = 512, and at one load at a time their latency was most of the kernel's time)
+    // 1. the splat, a warp per row. A lane's columns go in batches of kFusedForwardSplatBatch, each batch's global
+    // loads issued before any of its atomics or stores, so one warp keeps several loads in flight (a warp has a
+    // whole row, 16 columns a lane at W = 512, and at one load at a time their latency was most of the kernel's
+    // time)
     for (int64_t y = l0 + warp; y < band.l1; y += warps) {
       const bool own = band.dist(y) == 0;
       const disp_t* const drow = disp_b + y * W;
@@ -240,15 +245,15 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
       if (own)
         for (int64_t w = lane; w < words; w += 32) won[w] = 0u;
       __syncwarp();
-      for (int64_t x0 = lane; x0 < W; x0 += 32 * kFusedSplatBatch) {
-        float d[kFusedSplatBatch];
+      for (int64_t x0 = lane; x0 < W; x0 += 32 * kFusedForwardSplatBatch) {
+        float d[kFusedForwardSplatBatch];
         PS_UNROLL
-        for (int i = 0; i < kFusedSplatBatch; ++i) {
+        for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
           const int64_t x = x0 + 32 * i;
           d[i] = x < W ? static_cast<float>(drow[x]) : 0.f;
         }
         PS_UNROLL
-        for (int i = 0; i < kFusedSplatBatch; ++i) {
+        for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
           const int64_t x = x0 + 32 * i, t = x < W ? target_column(x, baseline, d[i], W) : -1;
           if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d[i], x)));
         }
@@ -257,10 +262,11 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
       uint32_t* const landed = D.row(0, y - l0);
       uint16_t* const wrow = own ? nullptr : winner_row(y);
       // every lane runs the same iterations (the ballots' full mask)
-      for (int64_t t0 = 0; t0 < W; t0 += 32 * kFusedSplatBatch) {
-        int64_t from[kFusedSplatBatch];  // the source column of each of the lane's targets, -1 for none (or t >= W)
+      for (int64_t t0 = 0; t0 < W; t0 += 32 * kFusedForwardSplatBatch) {
+        // the source column of each of the lane's targets, -1 for none (or t >= W)
+        int64_t from[kFusedForwardSplatBatch];
         PS_UNROLL
-        for (int i = 0; i < kFusedSplatBatch; ++i) {
+        for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
           const int64_t t = t0 + 32 * i + lane;
           const unsigned long long key = t < W ? keys[t] : 0ull;
           const uint32_t ballot = __ballot_sync(0xffffffffu, key != 0ull);
@@ -269,7 +275,7 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
         }
         if (!own) {
           PS_UNROLL
-          for (int i = 0; i < kFusedSplatBatch; ++i) {
+          for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
             const int64_t t = t0 + 32 * i + lane;
             if (t < W) wrow[t] = from[i] >= 0 ? static_cast<uint16_t>(from[i]) : kFusedNoSource;
           }
@@ -277,9 +283,9 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
         }
         // a hole starts as its source pixel (F > 0) or 0 (F = 0); a pass overwrites it when it reaches the hole.
         // A winner's source gets its won bit (each source lands at one target, so wins at most once).
-        bool zero[kFusedSplatBatch];
+        bool zero[kFusedForwardSplatBatch];
         PS_UNROLL
-        for (int i = 0; i < kFusedSplatBatch; ++i) {
+        for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
           const int64_t t = t0 + 32 * i + lane;
           if (from[i] >= 0) atomicOr(won + (from[i] >> 5), 1u << (from[i] & 31));
           zero[i] = from[i] < 0 && F == 0;
@@ -289,25 +295,25 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
         // the winners' values, kFusedPlaneBatch image planes' loads (and, with the first ones, the disparities')
         // before any of their stores: a loop of one plane an iteration (C is known only at run time) issued a
         // plane's loads after the previous plane's stores, so each plane waited for memory once more
-        disp_t dv[kFusedSplatBatch];
+        disp_t dv[kFusedForwardSplatBatch];
         PS_UNROLL
-        for (int i = 0; i < kFusedSplatBatch; ++i) dv[i] = from[i] >= 0 && !zero[i] ? drow[from[i]] : disp_t(0);
+        for (int i = 0; i < kFusedForwardSplatBatch; ++i) dv[i] = from[i] >= 0 && !zero[i] ? drow[from[i]] : disp_t(0);
         for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
-          img_t v[kFusedPlaneBatch][kFusedSplatBatch];
+          img_t v[kFusedPlaneBatch][kFusedForwardSplatBatch];
           PS_UNROLL
           for (int p = 0; p < kFusedPlaneBatch; ++p)
             PS_UNROLL
-            for (int i = 0; i < kFusedSplatBatch; ++i)
+            for (int i = 0; i < kFusedForwardSplatBatch; ++i)
               v[p][i] = c0 + p < C && from[i] >= 0 && !zero[i] ? img_b[(c0 + p) * HW + y * W + from[i]] : img_t(0);
           PS_UNROLL
-          for (int i = 0; i < kFusedSplatBatch; ++i) {
+          for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
             const int64_t t = t0 + 32 * i + lane;
             if (c0 == 0 && t < W) rdisp[b * HW + y * W + t] = dv[i];
           }
           PS_UNROLL
           for (int p = 0; p < kFusedPlaneBatch; ++p)
             PS_UNROLL
-            for (int i = 0; i < kFusedSplatBatch; ++i) {
+            for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
               const int64_t t = t0 + 32 * i + lane;
               if (c0 + p < C && t < W) out[(b * C + c0 + p) * HW + y * W + t] = v[p][i];
             }
@@ -392,7 +398,8 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
                 band.row(out, simg, blockIdx.x, C, c0 + p, H, W, y)[x] =
                     static_cast<img_t>(s[p] / static_cast<img_acc>(n_nb));
             if (c0 == 0)
-              band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] = static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
+              band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] =
+                  static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
           }
         }
         if (k < F) list_at(k + 1);
