@@ -31,11 +31,13 @@
 
 namespace pseudostereo {
 
-// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks) holds the kernel to 64 registers a thread (ptxas -v, sm_90:
-// float spills 4 bytes, in the gather), so 4 blocks share an SM. Unbounded it takes 80 (3 blocks): on the H100
-// (2026-12-21, docs/benchmarks.md) the bound took the backward at 8x3x256x512 from 96.8 to 81.0 us, and by 11-18 % at
-// every W = 512 shape measured.
-constexpr int kFusedBackwardBlocks = 4;
+// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 112 registers a thread (ptxas -v, sm_90,
+// float), no spills, since the term passes and the gather load kFusedPlaneBatch planes at once (2026-12-22, H200,
+// docs/benchmarks.md, "Fewer barriers a band"): against one plane at a time at 4 blocks (64 registers), 0.970 at
+// 8x3x256x512, 0.892 at 2x3x375x1242 and 0.654 at 16x3x1024x2048. The batched term passes alone at 3 blocks (80
+// registers) were 1.158 at 8x3x256x512, and at 4 blocks they spilled (1.04-1.07). Before the batches, 4 blocks had
+// taken the backward at 8x3x256x512 from 96.8 to 81.0 us against 3 on the H100 (2026-12-21).
+constexpr int kFusedBackwardBlocks = 2;
 
 // Geometry of one launch: R own rows per band; mask_rows = R + 4F the most rows of one band's masks, term_rows =
 // R + 2F the rows whose terms a band keeps (term row y at y - y0 + F), words = ceil(W / 32). Shared memory: the
@@ -146,22 +148,40 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
           const int64_t tr = lk[j] / W, x = lk[j] - tr * W, y = y0 - F + tr;
           const uint32_t below = neighbours_at(k - 1, y, x);
           const uint32_t above = k < F ? neighbours_at(k + 1, y, x) : 0u;
-          // fill_backward_term's arithmetic: (gradient + the neighbour sum of the terms above) x 1 / count below
-          auto term = [&](const auto* gr, auto* s, int64_t planes, int64_t c, auto zero) {
-            using acc_t = decltype(zero);
-            const acc_t wgt = acc_t(1) / static_cast<acc_t>(popcount8(below));
-            acc_t v = static_cast<acc_t>(gr[(b * planes + c) * HW + y * W + x]);
-            if (above != 0u) {
-              acc_t s_above = acc_t(0);
-              PS_UNROLL
-              for (int i = 0; i < 8; ++i)
-                if ((above >> i) & 1u) s_above += term_at(s, planes, c, y + nb_dy(i), x + nb_dx(i));
-              v += s_above;
+          // fill_backward_term's arithmetic, (gradient + the neighbour sum of the terms above) x 1 / count below,
+          // for kFusedPlaneBatch planes at once, the disparity with the first: every load of a batch is issued
+          // before its stores (a term's store may alias a later load as far as the compiler knows; no term is read
+          // in the pass that writes it). A neighbour's terms of planes c0.. lie W apart (term_at's layout).
+          const img_acc wi = img_acc(1) / static_cast<img_acc>(popcount8(below));
+          const disp_acc wd = disp_acc(1) / static_cast<disp_acc>(popcount8(below));
+          for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
+            img_acc v[kFusedPlaneBatch], sa[kFusedPlaneBatch];
+            PS_UNROLL
+            for (int p = 0; p < kFusedPlaneBatch; ++p) {
+              v[p] = c0 + p < C ? static_cast<img_acc>(grad[(b * C + c0 + p) * HW + y * W + x]) : img_acc(0);
+              sa[p] = img_acc(0);
             }
-            term_at(s, planes, c, y, x) = v * wgt;
-          };
-          for (int64_t c = 0; c < C; ++c) term(grad, sterm, C, c, img_acc(0));
-          term(grad_d, sterm_d, 1, 0, disp_acc(0));
+            disp_acc vd = c0 == 0 ? static_cast<disp_acc>(grad_d[b * HW + y * W + x]) : disp_acc(0), sad = disp_acc(0);
+            if (above != 0u) {
+              PS_UNROLL
+              for (int i = 0; i < 8; ++i) {
+                if (!((above >> i) & 1u)) continue;
+                const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
+                const img_acc* const t = &term_at(sterm, C, c0, yy, xx);
+                PS_UNROLL
+                for (int p = 0; p < kFusedPlaneBatch; ++p)
+                  if (c0 + p < C) sa[p] += t[p * W];
+                if (c0 == 0) sad += term_at(sterm_d, 1, 0, yy, xx);
+              }
+              PS_UNROLL
+              for (int p = 0; p < kFusedPlaneBatch; ++p) v[p] += sa[p];
+              vd += sad;
+            }
+            PS_UNROLL
+            for (int p = 0; p < kFusedPlaneBatch; ++p)
+              if (c0 + p < C) term_at(sterm, C, c0 + p, y, x) = v[p] * wi;
+            if (c0 == 0) term_at(sterm_d, 1, 0, y, x) = vd * wd;
+          }
         }
         if (k > 1) list_at(k - 1);
         __syncthreads();  // the next pass reads these terms and the list of its level
@@ -190,22 +210,41 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         const bool fallback = F > 0 && (D.row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u;
         const uint32_t m = won && F > 0 ? neighbours_at(1, y, t) : 0u;
         const bool ext = m != 0u;
-        auto gather = [&](const auto* gr, auto* s, auto* dst, int64_t planes, int64_t c, auto zero) {
-          using acc_t = decltype(zero);
-          const auto* plane = gr + (b * planes + c) * HW + y * W;
-          const acc_t gq = won ? static_cast<acc_t>(plane[t]) : acc_t(0);
-          acc_t eq = acc_t(0);
+        // gather_backward_term_pixel's sum for kFusedPlaneBatch planes at once, the disparity with the first, each
+        // batch's loads before its stores (as in the passes)
+        for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
+          img_acc gq[kFusedPlaneBatch], eq[kFusedPlaneBatch], gp[kFusedPlaneBatch];
+          const img_t* const plane = grad + (b * C + c0) * HW + y * W;
+          PS_UNROLL
+          for (int p = 0; p < kFusedPlaneBatch; ++p) {
+            const bool in = c0 + p < C;
+            gq[p] = in && won ? static_cast<img_acc>(plane[p * HW + t]) : img_acc(0);
+            gp[p] = in && fallback ? static_cast<img_acc>(plane[p * HW + x]) : img_acc(0);
+            eq[p] = img_acc(0);
+          }
+          const disp_t* const dplane = grad_d + b * HW + y * W;
+          const disp_acc gqd = c0 == 0 && won ? static_cast<disp_acc>(dplane[t]) : disp_acc(0);
+          const disp_acc gpd = c0 == 0 && fallback ? static_cast<disp_acc>(dplane[x]) : disp_acc(0);
+          disp_acc eqd = disp_acc(0);
           if (ext) {
             PS_UNROLL
-            for (int j = 0; j < 8; ++j)
-              if ((m >> j) & 1u) eq += term_at(s, planes, c, y + nb_dy(j), t + nb_dx(j));
+            for (int j = 0; j < 8; ++j) {
+              if (!((m >> j) & 1u)) continue;
+              const int64_t yy = y + nb_dy(j), tt = t + nb_dx(j);
+              const img_acc* const e = &term_at(sterm, C, c0, yy, tt);
+              PS_UNROLL
+              for (int p = 0; p < kFusedPlaneBatch; ++p)
+                if (c0 + p < C) eq[p] += e[p * W];
+              if (c0 == 0) eqd += term_at(sterm_d, 1, 0, yy, tt);
+            }
           }
-          const acc_t gp = fallback ? static_cast<acc_t>(plane[x]) : acc_t(0);
-          using out_t = typename std::remove_pointer<decltype(dst)>::type;
-          dst[(b * planes + c) * HW + y * W + x] = static_cast<out_t>(gather_sum(won, gq, ext, eq, fallback, gp));
-        };
-        for (int64_t c = 0; c < C; ++c) gather(grad, sterm, gimg, C, c, img_acc(0));
-        gather(grad_d, sterm_d, gdisp, 1, 0, disp_acc(0));
+          PS_UNROLL
+          for (int p = 0; p < kFusedPlaneBatch; ++p)
+            if (c0 + p < C)
+              gimg[(b * C + c0 + p) * HW + y * W + x] =
+                  static_cast<img_t>(gather_sum(won, gq[p], ext, eq[p], fallback, gp[p]));
+          if (c0 == 0) gdisp[b * HW + y * W + x] = static_cast<disp_t>(gather_sum(won, gqd, ext, eqd, fallback, gpd));
+        }
       }
     }
     __syncthreads();  // the next band rewrites the masks, the lists and the scratch
