@@ -76,20 +76,22 @@ def harness(tmp_path_factory):
 @pytest.mark.parametrize("setting", [None, "", "auto"])
 def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
     """The CUDA default, auto (launch.cuh's own function, compiled for the host): the forward picks fused for
-    fill_iters <= 8 at W <= 640 from 1536 to 8192 rows (B * H), else term from kAutoTermRowsForward = 8192 rows and
-    pixel below; the backward picks fused for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280 up to
+    fill_iters <= 8 at W <= 640 from 1024 to 8192 rows (B * H) and at W <= 1280 from 1500 to 3000 rows, else term
+    from kAutoTermRowsForward = 8192 rows and pixel below; the backward picks fused for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280 up to
     3000 rows, else term from kAutoTermRowsBackward = 1536 rows and pixel below."""
     if setting is None:
         monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL", raising=False)
     else:
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", setting)
     for rows, fwd in ((1, "pixel"), (750, "pixel"), (8191, "pixel"), (8192, "term"), (1 << 40, "term")):
-        for w, f in ((1242, 4), (1242, 8), (4096, 16), (641, 0)):
+        for w, f in ((1281, 4), (2048, 8), (4096, 16), (1242, 9)):
             assert harness.fill_mode(rows, w, f, False) == fwd, (rows, w, f)
-    for rows, w, f, fwd in ((1, 64, 4, "pixel"), (1535, 512, 4, "pixel"), (1536, 512, 4, "fused"),
-                            (2048, 512, 4, "fused"), (4096, 512, 4, "fused"), (8192, 640, 8, "fused"), (8192, 512, 0, "fused"),
-                            (8193, 512, 4, "term"), (4096, 512, 9, "pixel"), (8192, 512, 16, "term"),
-                            (4096, 641, 4, "pixel"), (1 << 40, 64, 4, "term")):
+    for rows, w, f, fwd in ((1, 64, 4, "pixel"), (1023, 512, 4, "pixel"), (1024, 512, 4, "fused"),
+                            (2048, 512, 4, "fused"), (4096, 512, 4, "fused"), (8192, 640, 8, "fused"),
+                            (8192, 512, 0, "fused"), (8193, 512, 4, "term"), (4096, 512, 9, "pixel"),
+                            (8192, 512, 16, "term"), (1499, 1242, 4, "pixel"), (1500, 1242, 4, "fused"),
+                            (3000, 1280, 8, "fused"), (3001, 1242, 4, "pixel"), (1500, 641, 0, "fused"),
+                            (1499, 641, 4, "pixel"), (1500, 1281, 4, "pixel"), (1 << 40, 64, 4, "term")):
         assert harness.fill_mode(rows, w, f, False) == fwd, (rows, w, f)
     for rows, w, f, bwd in ((1, 512, 4, "fused"), (2048, 512, 4, "fused"), (8192, 640, 8, "fused"),
                             (8192, 512, 0, "fused"), (8193, 512, 4, "term"), (1535, 641, 4, "fused"),

@@ -83,8 +83,12 @@ constexpr int64_t kAutoFusedWideRows = 3000;
 // term's 187.2) and neither at W = 1242 nor at 2048. Since its passes load a batch of planes before their stores
 // (2026-12-22, H200, "The fused forward's passes, a batch of planes at once") it is also the fastest at W = 512
 // from 1536 rows (6x3x256x512: 49.6 us against pixel's 55.8; 8x3x256x512: 58.9 against 64.5), not at 1024 rows
-// (46.3 against 43.5).
-constexpr int64_t kAutoFusedForwardRows = 1536;
+// (46.3 against 43.5). Held to 2 blocks an SM, with each level listed during the pass before (2026-12-22, H200,
+// "Fewer barriers a band"), it was the fastest forward at W = 512 from 1024 rows (4x3x256x512: 32.3 us against
+// pixel's 42.7) but not at 256 (27.2 against 22.9), and at W = 1242 at 1500 and 3000 rows (83.6 against 91.9 and
+// 159.8 against 168.5) but not at 750 (63.9 against 53.7); at W = 2048 never.
+constexpr int64_t kAutoFusedForwardRows = 1024;
+constexpr int64_t kAutoFusedForwardWideRows = 1500;
 
 // auto's choice among the per-pass variants: also what an auto fused forward or backward falls back to where its
 // band does not fit in a block's shared memory (GPUs with less of it than an H100's).
@@ -104,8 +108,9 @@ inline FillMode cuda_fill_mode(int64_t rows, int64_t W, int F, bool backward) {
         ((W <= kAutoFusedNarrowWidth && rows <= kAutoFusedNarrowRows) ||
          (W <= kAutoFusedWideWidth && rows <= kAutoFusedWideRows)))
       return FillMode::kFused;
-    if (!backward && F <= kAutoFusedMaxFill && W <= kAutoFusedNarrowWidth && rows >= kAutoFusedForwardRows &&
-        rows <= kAutoFusedNarrowRows)
+    if (!backward && F <= kAutoFusedMaxFill &&
+        ((W <= kAutoFusedNarrowWidth && rows >= kAutoFusedForwardRows && rows <= kAutoFusedNarrowRows) ||
+         (W <= kAutoFusedWideWidth && rows >= kAutoFusedForwardWideRows && rows <= kAutoFusedWideRows)))
       return FillMode::kFused;
     return cuda_fill_mode_unfused(rows, backward);
   }
