@@ -77,8 +77,9 @@ def harness(tmp_path_factory):
 def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
     """The CUDA default, auto (launch.cuh's own function, compiled for the host): the forward picks fused for
     fill_iters <= 8 at W <= 640 from 1024 to 8192 rows (B * H) and at W <= 1280 from 1500 to 3000 rows, else term
-    from kAutoTermRowsForward = 8192 rows and pixel below; the backward picks fused for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280 up to
-    3000 rows, else term from kAutoTermRowsBackward = 1536 rows and pixel below."""
+    from kAutoTermRowsForward = 8192 rows and pixel below; the backward picks fused for fill_iters <= 8 at W <= 640
+    up to 8192 rows and at W <= 1280 up to 3000 rows, else term from kAutoTermRowsBackward = 1536 rows and pixel
+    below."""
     if setting is None:
         monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL", raising=False)
     else:

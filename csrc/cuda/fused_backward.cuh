@@ -107,6 +107,21 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
     auto term_at = [&](auto* s, int64_t planes, int64_t c, int64_t y, int64_t x) -> auto& {
       return s[((static_cast<int64_t>(blockIdx.x) * term_rows + (y - y0 + F)) * planes + c) * W + x];
     };
+    // adds, in neighbour order, the terms of planes c0 .. c0 + kFusedPlaneBatch - 1 (those below C) at the
+    // neighbours i of (y, x) with bit i in m to sum[0 ..), and with c0 = 0 the disparity's to sum_d (a neighbour's
+    // terms of consecutive planes lie W apart, term_at's layout)
+    auto add_terms = [&](uint32_t m, int64_t y, int64_t x, int64_t c0, img_acc* sum, disp_acc& sum_d) {
+      PS_UNROLL
+      for (int i = 0; i < 8; ++i) {
+        if (!((m >> i) & 1u)) continue;
+        const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
+        const img_acc* const t = &term_at(sterm, C, c0, yy, xx);
+        PS_UNROLL
+        for (int p = 0; p < kFusedPlaneBatch; ++p)
+          if (c0 + p < C) sum[p] += t[p * W];
+        if (c0 == 0) sum_d += term_at(sterm_d, 1, 0, yy, xx);
+      }
+    };
     if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
     if (F > 0) {
       // 1. the landed mask, a warp per row (a lane's loads in batches of kFusedSplatBatch, as in the forward's
@@ -151,7 +166,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
           // fill_backward_term's arithmetic, (gradient + the neighbour sum of the terms above) x 1 / count below,
           // for kFusedPlaneBatch planes at once, the disparity with the first: every load of a batch is issued
           // before its stores (a term's store may alias a later load as far as the compiler knows; no term is read
-          // in the pass that writes it). A neighbour's terms of planes c0.. lie W apart (term_at's layout).
+          // in the pass that writes it).
           const img_acc wi = img_acc(1) / static_cast<img_acc>(popcount8(below));
           const disp_acc wd = disp_acc(1) / static_cast<disp_acc>(popcount8(below));
           for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
@@ -163,16 +178,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
             }
             disp_acc vd = c0 == 0 ? static_cast<disp_acc>(grad_d[b * HW + y * W + x]) : disp_acc(0), sad = disp_acc(0);
             if (above != 0u) {
-              PS_UNROLL
-              for (int i = 0; i < 8; ++i) {
-                if (!((above >> i) & 1u)) continue;
-                const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
-                const img_acc* const t = &term_at(sterm, C, c0, yy, xx);
-                PS_UNROLL
-                for (int p = 0; p < kFusedPlaneBatch; ++p)
-                  if (c0 + p < C) sa[p] += t[p * W];
-                if (c0 == 0) sad += term_at(sterm_d, 1, 0, yy, xx);
-              }
+              add_terms(above, y, x, c0, sa, sad);
               PS_UNROLL
               for (int p = 0; p < kFusedPlaneBatch; ++p) v[p] += sa[p];
               vd += sad;
@@ -226,18 +232,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
           const disp_acc gqd = c0 == 0 && won ? static_cast<disp_acc>(dplane[t]) : disp_acc(0);
           const disp_acc gpd = c0 == 0 && fallback ? static_cast<disp_acc>(dplane[x]) : disp_acc(0);
           disp_acc eqd = disp_acc(0);
-          if (ext) {
-            PS_UNROLL
-            for (int j = 0; j < 8; ++j) {
-              if (!((m >> j) & 1u)) continue;
-              const int64_t yy = y + nb_dy(j), tt = t + nb_dx(j);
-              const img_acc* const e = &term_at(sterm, C, c0, yy, tt);
-              PS_UNROLL
-              for (int p = 0; p < kFusedPlaneBatch; ++p)
-                if (c0 + p < C) eq[p] += e[p * W];
-              if (c0 == 0) eqd += term_at(sterm_d, 1, 0, yy, tt);
-            }
-          }
+          if (ext) add_terms(m, y, t, c0, eq, eqd);
           PS_UNROLL
           for (int p = 0; p < kFusedPlaneBatch; ++p)
             if (c0 + p < C)

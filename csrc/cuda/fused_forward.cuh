@@ -56,8 +56,9 @@ constexpr int kFusedThreads = 256;
 constexpr int kFusedForwardBlocks = 2;
 constexpr uint16_t kFusedNoSource = 0xffffu;
 // the columns a lane handles at once: kFusedSplatBatch in the backward's landed masks and gather
-// (render_fused_backward_kernel, held to 64 registers), kFusedForwardSplatBatch in the forward's splat (step 1;
-// 128 registers at 2 blocks an SM: 8 columns take 124, no spills; 16 spill 304 bytes)
+// (render_fused_backward_kernel), kFusedForwardSplatBatch in the forward's splat (step 1; 128 registers at 2 blocks
+// an SM: 8 columns take 124, no spills; 16 spill 304 bytes). On the H200 (2026-12-22) 8 timed the same as 4: 41.4
+// against 41.2 us at 8x3x256x512.
 constexpr int kFusedSplatBatch = 4;
 constexpr int kFusedForwardSplatBatch = 8;
 // the image planes whose winners' values a lane of the splat loads at once (3: RGB in one round)
