@@ -539,7 +539,8 @@ def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
 @pytest.mark.parametrize("setting", [None, "auto"])
 def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
     """auto, the default (csrc/cuda/launch.cuh): the forward runs the one fused launch for fill_iters <= 8 at
-    W <= 640 from 1536 to 8192 rows (B * H), else term's kernels from 8192 rows and pixel's below; the backward
+    W <= 640 from 1024 to 8192 rows (B * H) and at W <= 1280 from 1500 to 3000 rows, else term's kernels from
+    8192 rows and pixel's below; the backward
     runs the one fused launch for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280 up to 3000 rows,
     else term's kernels from 1536 rows and pixel's below."""
     if not torch.cuda.is_available():
@@ -557,7 +558,8 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
             torch.cuda.synchronize()
         return " ".join(ev.name for ev in prof.events() if ev.device_type == torch.autograd.DeviceType.CUDA)
 
-    for (b, h, w), fill_iters, fwd_kind, bwd_kind in (((1, 1024, 64), 4, "pixel", "fused"),
+    for (b, h, w), fill_iters, fwd_kind, bwd_kind in (((1, 1000, 64), 4, "pixel", "fused"),
+                                                      ((1, 1024, 64), 4, "fused", "fused"),
                                                       ((1, 1536, 64), 4, "fused", "fused"),
                                                       ((4, 1024, 64), 4, "fused", "fused"),
                                                       ((8, 1024, 64), 4, "fused", "fused"),
@@ -565,7 +567,7 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
                                                       ((9, 1024, 64), 4, "term", "term"),
                                                       ((8, 512, 1024), 4, "pixel", "term"),
                                                       ((1, 1024, 1024), 4, "pixel", "fused"),
-                                                      ((2, 1024, 1024), 4, "pixel", "fused"),
+                                                      ((2, 1024, 1024), 4, "fused", "fused"),
                                                       ((3, 1024, 1024), 4, "pixel", "term"),
                                                       ((1, 64, 2048), 4, "pixel", "pixel"),
                                                       ((1, 256, 64), 16, "pixel", "pixel")):
