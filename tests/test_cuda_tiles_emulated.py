@@ -221,6 +221,8 @@ FUSED_ROWS = [
     (2, 375, 1242, False, 3, 3),  # forward: 2 blocks by shared memory (W 64-bit keys a warp), 250 bands of 3 rows
     (8, 256, 512, False, 3, 6),  # forward: 342 bands of 6 rows rather than 256 of 8
     (8, 256, 512, False, 2, 8),  # forward at 2 blocks (128 registers, since 2026-12-22): 256 bands of 8 rows, one wave
+    (8, 256, 512, True, 2, 8),  # backward at 2 blocks (112 registers, since 2026-12-22): the same
+    (2, 375, 1242, True, 2, 3),  # 250 bands of 3 rows for 264 resident blocks
     (1, 1, 512, True, 3, 1),  # no more rows than the image has
 ]
 
