@@ -157,10 +157,14 @@ PS_UNROLL
 }
 
 PS_HD int popcount8(uint32_t m) {
+#if defined(__CUDA_ARCH__)
+  return __popc(m & 0xffu);  // one POPC; the loop below was 16 instructions a call on sm_90
+#else
   int n = 0;
 PS_UNROLL
   for (int i = 0; i < 8; ++i) n += (m >> i) & 1u;
   return n;
+#endif
 }
 
 // Loads of the level map. The CUDA forward passes update it in place while neighbours read it: a byte written

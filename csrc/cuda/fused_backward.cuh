@@ -41,7 +41,7 @@ constexpr int kFusedBackwardBlocks = 2;
 
 // Geometry of one launch: R own rows per band; mask_rows = R + 4F the most rows of one band's masks, term_rows =
 // R + 2F the rows whose terms a band keeps (term row y at y - y0 + F), words = ceil(W / 32). Shared memory: the
-// pass lists (term_rows x W entries), then the masks D_0..D_F (F + 1 x mask_rows x words) and the list counts.
+// pass lists (term_rows x W entries, each (term row << 16) | x), then the masks D_0..D_F (F + 1 x mask_rows x words) and the list counts.
 struct FusedBackwardLaunch {
   int64_t R = 0, bands_per_image = 0, bands = 0, mask_rows = 0, term_rows = 0, words = 0;
   size_t masks_offset = 0, counts_offset = 0, smem = 0;
@@ -93,16 +93,10 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
     const Band band(g, bands_per_image, R, H, 2 * F, 0);
     const int64_t b = band.b, l0 = band.l0, y0 = band.y0;
     const FusedMasks D{masks, band.l1 - band.l0, words, W};  // row index r: row l0 + r
-    // bit i: neighbour i of (y, x) is in the image and has level j
-    auto neighbours_at = [&](int j, int64_t y, int64_t x) {
-      uint32_t m = 0u;
-      PS_UNROLL
-      for (int i = 0; i < 8; ++i) {
-        const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
-        if (yy >= 0 && yy < H && xx >= 0 && xx < W && D.has_level(j, yy - l0, xx)) m |= 1u << i;
-      }
-      return m;
-    };
+    // bit i: neighbour i of (y, x) is in the image and has level j. The mask rows hold every image row that a
+    // term or the gather looks at (at most F + 1 <= 2F rows outside the band), so the rows outside them are
+    // outside the image.
+    auto neighbours_at = [&](int j, int64_t y, int64_t x) { return D.neighbours_with_level(j, y - l0, x); };
     // the term of plane c (of `planes`) at (y, x), in the block's scratch
     auto term_at = [&](auto* s, int64_t planes, int64_t c, int64_t y, int64_t x) -> auto& {
       return s[((static_cast<int64_t>(blockIdx.x) * term_rows + (y - y0 + F)) * planes + c) * W + x];
@@ -152,7 +146,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       auto list_at = [&](int k) {
         D.list_level_at(
             k, counts + k, list, cap, (F - k) % 2 == 0, [&](int64_t r) { return band.dist(l0 + r) <= k; },
-            [&](int64_t r, int64_t x) { return static_cast<uint32_t>((l0 + r - (y0 - F)) * W + x); });
+            [&](int64_t r, int64_t x) { return static_cast<uint32_t>(((l0 + r - (y0 - F)) << 16) | x); });
       };
       list_at(F);
       __syncthreads();
@@ -160,7 +154,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         const int n = counts[k];
         const uint32_t* const lk = FusedMasks::listed(list, cap, (F - k) % 2 == 0, n);
         for (int j = threadIdx.x; j < n; j += blockDim.x) {
-          const int64_t tr = lk[j] / W, x = lk[j] - tr * W, y = y0 - F + tr;
+          const int64_t tr = lk[j] >> 16, x = lk[j] & 0xffffu, y = y0 - F + tr;
           const uint32_t below = neighbours_at(k - 1, y, x);
           const uint32_t above = k < F ? neighbours_at(k + 1, y, x) : 0u;
           // fill_backward_term's arithmetic, (gradient + the neighbour sum of the terms above) x 1 / count below,
@@ -214,7 +208,10 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         const int64_t t = ok[u] ? target_column(x, baseline, dv[u], W) : -1;
         const bool won = t >= 0;
         const bool fallback = F > 0 && (D.row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u;
-        const uint32_t m = won && F > 0 ? neighbours_at(1, y, t) : 0u;
+        // t's level-1 neighbours: t is landed, so every neighbour is in D_1 and those of level 1 are its holes
+        const uint32_t m = won && F > 0 ? D.neighbour_bits(y - l0, t, [&](int64_t rr, int64_t w) {
+          return ~D.row(0, rr)[w] & fused_column_bits(w, W);
+        }) : 0u;
         const bool ext = m != 0u;
         // gather_backward_term_pixel's sum for kFusedPlaneBatch planes at once, the disparity with the first, each
         // batch's loads before its stores (as in the passes)

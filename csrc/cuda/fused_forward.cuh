@@ -66,8 +66,8 @@ constexpr int kFusedPlaneBatch = 3;
 
 // Geometry of one launch: R own rows per band, reach (= F) halo rows on each side whose splat the band redoes,
 // ext_rows = R + 2F the most rows of one band, words = ceil(W / 32) mask words per row. Shared memory, in this
-// order: the warps' z-buffers (warps x W keys), which after the splat hold the pass lists (ext_rows x W entries),
-// then the halo rows' winners (2F x W), then the masks D_0..D_F (max(F, 1) + 1 x ext_rows x words; during the
+// order: the warps' z-buffers (warps x W keys), which after the splat hold the pass lists (ext_rows x W entries,
+// each (r << 16) | x for the pixel at row index r, column x), then the halo rows' winners (2F x W), then the masks D_0..D_F (max(F, 1) + 1 x ext_rows x words; during the
 // splat D_1's own rows hold the won bits, the sources that won their target) and the list counts.
 struct FusedLaunch {
   int64_t R = 0, bands_per_image = 0, bands = 0, reach = 0, ext_rows = 0, words = 0;
@@ -142,11 +142,36 @@ struct FusedMasks {
   uint32_t* masks;
   int64_t n_rows, words, W;
   PS_HD uint32_t* row(int k, int64_t r) const { return masks + (k * n_rows + r) * words; }
-  // level(r, x) == j: bit x in D_j and not in D_(j-1)
-  PS_HD bool has_level(int j, int64_t r, int64_t x) const {
+  // The level-j pixels of word w of row r: D_j and not D_(j-1)
+  PS_HD uint32_t level_word(int j, int64_t r, int64_t w) const {
+    const uint32_t d = row(j, r)[w];
+    return j == 0 ? d : d & ~row(j - 1, r)[w];
+  }
+  // Bit i set when neighbour i of (r, x) (render_common.h's order) is within the rows [0, n_rows) and the columns
+  // and its bit is set in word(rr, w), row rr's word w of a mask with no bits beyond column W - 1 (every D_k's and
+  // level_word's). Word operations: three rows' bits x - 1, x, x + 1, from word x / 32 and, at its ends, the
+  // neighbour word; it was 8 pixel tests of two loads and 64-bit address arithmetic each.
+  template <typename Word>
+  PS_HD uint32_t neighbour_bits(int64_t r, int64_t x, const Word& word) const {
     const int64_t w = x >> 5;
-    const uint32_t bit = 1u << (x & 31);
-    return (row(j, r)[w] & bit) != 0u && (j == 0 || (row(j - 1, r)[w] & bit) == 0u);
+    const int s = static_cast<int>(x & 31);
+    // bits 0, 1, 2: columns x - 1, x, x + 1 of row rr
+    auto three = [&](int64_t rr) {
+      const uint32_t c = word(rr, w);
+      const uint32_t left = s > 0 ? (c >> (s - 1)) & 1u : (w > 0 ? word(rr, w - 1) >> 31 : 0u);
+      const uint32_t right = s < 31 ? (c >> (s + 1)) & 1u : (w + 1 < words ? word(rr, w + 1) & 1u : 0u);
+      return left | (((c >> s) & 1u) << 1) | (right << 2);
+    };
+    uint32_t m = 0u;
+    if (r > 0) m |= three(r - 1);              // neighbours 0, 1, 2
+    const uint32_t mid = three(r);             // neighbours 3, 4: columns x - 1, x + 1
+    m |= ((mid & 1u) << 3) | (((mid >> 2) & 1u) << 4);
+    if (r + 1 < n_rows) m |= three(r + 1) << 5;  // neighbours 5, 6, 7
+    return m;
+  }
+  // Bit i set when neighbour i of (r, x) is within the rows and columns and has level j.
+  PS_HD uint32_t neighbours_with_level(int j, int64_t r, int64_t x) const {
+    return neighbour_bits(r, x, [&](int64_t rr, int64_t w) { return level_word(j, rr, w); });
   }
   // D_1..D_F from D_0 in one step, one barrier at its end. D_k is what growing D_0 by one pixel in the 8 directions
   // k times within the rows and the image's columns gives: D_0 dilated by the square of side 2k + 1, clipped to
@@ -154,8 +179,10 @@ struct FusedMasks {
   // over rows r - k .. r + k (of it and its two neighbour words), then within k columns (k <= kFusedMaxFill < 32,
   // so the neighbour words hold every column in reach). It was F steps of one pixel, each ending with a barrier.
   __device__ __forceinline__ void grow(int F) const {
-    for (int64_t i = threadIdx.x; i < n_rows * words; i += blockDim.x) {
-      const int64_t r = i / words, w = i - r * words;
+    // (32-bit indices: a band has at most kFusedMaxBandRows + 4 kFusedMaxFill rows of at most 2048 words)
+    const int n = static_cast<int>(n_rows * words), nw = static_cast<int>(words);
+    for (int i = threadIdx.x; i < n; i += blockDim.x) {
+      const int r = i / nw, w = i - r * nw;
       uint32_t vl = 0u, vc = 0u, vr = 0u;  // the OR of D_0's rows in reach, words w - 1, w, w + 1
       auto add_row = [&](int64_t rr) {
         if (rr < 0 || rr >= n_rows) return;
@@ -182,8 +209,9 @@ struct FusedMasks {
   template <typename Keep, typename Entry>
   __device__ __forceinline__ void list_level_at(int k, int* count, uint32_t* list, int64_t cap, bool front,
                                                 const Keep& keep, const Entry& entry) const {
-    for (int64_t i = threadIdx.x; i < n_rows * words; i += blockDim.x) {
-      const int64_t r = i / words, w = i - r * words;
+    const int n = static_cast<int>(n_rows * words), nw = static_cast<int>(words);  // as in grow
+    for (int i = threadIdx.x; i < n; i += blockDim.x) {
+      const int r = i / nw, w = i - r * nw;
       if (!keep(r)) continue;
       uint32_t todo = row(k, 0)[i] & ~row(k - 1, 0)[i];
       if (todo == 0u) continue;
@@ -337,7 +365,7 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
       auto list_at = [&](int k) {
         D.list_level_at(
             k, counts + k, list, cap, k % 2 == 1, [&](int64_t r) { return band.dist(l0 + r) <= F - k; },
-            [&](int64_t r, int64_t x) { return static_cast<uint32_t>(r * W + x); });
+            [&](int64_t r, int64_t x) { return static_cast<uint32_t>((r << 16) | x); });
       };
       list_at(1);
       __syncthreads();
@@ -345,13 +373,8 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
         const int n = counts[k];
         const uint32_t* const lk = FusedMasks::listed(list, cap, k % 2 == 1, n);
         for (int j = threadIdx.x; j < n; j += blockDim.x) {
-          const int64_t r = lk[j] / W, x = lk[j] - r * W, y = l0 + r;
-          uint32_t m = 0u;
-          PS_UNROLL
-          for (int i = 0; i < 8; ++i) {
-            const int64_t rr = r + nb_dy(i), xx = x + nb_dx(i);
-            if (rr >= 0 && rr < D.n_rows && xx >= 0 && xx < W && D.has_level(k - 1, rr, xx)) m |= 1u << i;
-          }
+          const int64_t r = lk[j] >> 16, x = lk[j] & 0xffffu, y = l0 + r;
+          const uint32_t m = D.neighbours_with_level(k - 1, r, x);
           // The neighbours' values, from three rows y - 1, y, y + 1: the outputs at the band's own rows, the
           // winners' source pixels at landed halo pixels (k = 1), the block's scratch at filled halo pixels. Per
           // row, the address of plane c0 and the stride between planes, so that a batch of planes costs one
