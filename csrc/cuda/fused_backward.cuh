@@ -88,6 +88,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
   int* const counts = reinterpret_cast<int*>(fused_smem + counts_offset);
   const int warps = blockDim.x / 32, warp = threadIdx.x / 32, lane = threadIdx.x & 31;
   const int64_t HW = H * W, words = (W + 31) / 32, term_rows = R + 2 * F;
+  const int Wc = static_cast<int>(W);  // columns are 32-bit (W <= kFusedMaxWidth)
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
     // mask rows [l0, l1): the band's own rows [y0, y1) and 2F more on each side, within the image
     const Band band(g, bands_per_image, R, H, 2 * F, 0);
@@ -103,17 +104,20 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
     };
     // adds, in neighbour order, the terms of planes c0 .. c0 + kFusedPlaneBatch - 1 (those below C) at the
     // neighbours i of (y, x) with bit i in m to sum[0 ..), and with c0 = 0 the disparity's to sum_d (a neighbour's
-    // terms of consecutive planes lie W apart, term_at's layout)
+    // terms of consecutive planes lie W apart and those of consecutive rows C W apart, term_at's layout; the
+    // neighbours are reached from (y, x)'s entry, without term_at's 64-bit arithmetic per neighbour)
     auto add_terms = [&](uint32_t m, int64_t y, int64_t x, int64_t c0, img_acc* sum, disp_acc& sum_d) {
+      const img_acc* const at = &term_at(sterm, C, c0, y, x);
+      const disp_acc* const at_d = &term_at(sterm_d, 1, 0, y, x);
+      const int64_t row_stride = C * W;
       PS_UNROLL
       for (int i = 0; i < 8; ++i) {
         if (!((m >> i) & 1u)) continue;
-        const int64_t yy = y + nb_dy(i), xx = x + nb_dx(i);
-        const img_acc* const t = &term_at(sterm, C, c0, yy, xx);
+        const img_acc* const t = at + (nb_dy(i) * row_stride + nb_dx(i));
         PS_UNROLL
         for (int p = 0; p < kFusedPlaneBatch; ++p)
           if (c0 + p < C) sum[p] += t[p * W];
-        if (c0 == 0) sum_d += term_at(sterm_d, 1, 0, yy, xx);
+        if (c0 == 0) sum_d += at_d[nb_dy(i) * W + nb_dx(i)];
       }
     };
     if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
@@ -123,17 +127,17 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       for (int64_t y = l0 + warp; y < band.l1; y += warps) {
         const bool* const hrow = hole + b * HW + y * W;
         uint32_t* const landed = D.row(0, y - l0);
-        for (int64_t t0 = 0; t0 < W; t0 += 32 * kFusedSplatBatch) {  // the same iterations in every lane
+        for (int t0 = 0; t0 < Wc; t0 += 32 * kFusedSplatBatch) {  // the same iterations in every lane
           bool is_hole[kFusedSplatBatch];
           PS_UNROLL
           for (int i = 0; i < kFusedSplatBatch; ++i) {
-            const int64_t t = t0 + 32 * i + lane;
-            is_hole[i] = t >= W || hrow[t];
+            const int t = t0 + 32 * i + lane;
+            is_hole[i] = t >= Wc || hrow[t];
           }
           PS_UNROLL
           for (int i = 0; i < kFusedSplatBatch; ++i) {
             const uint32_t ballot = __ballot_sync(0xffffffffu, !is_hole[i]);
-            if (lane == 0 && t0 + 32 * i < W) landed[t0 / 32 + i] = ballot;
+            if (lane == 0 && t0 + 32 * i < Wc) landed[t0 / 32 + i] = ballot;
           }
         }
       }
@@ -189,23 +193,25 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
     }
     // 3. the gather at the band's own source pixels, kFusedSplatBatch of them a thread at once: their valid bits and
     // disparities loaded first, so those loads overlap
-    const int64_t n_own = (band.y1 - y0) * W;
-    for (int64_t i0 = threadIdx.x; i0 < n_own; i0 += int64_t(blockDim.x) * kFusedSplatBatch) {
+    // (32-bit pixel indices within the band: R W < 2^31)
+    const int n_own = static_cast<int>((band.y1 - y0) * W);
+    const int64_t own_at = b * HW + y0 * W;  // the band's first pixel in a [B, 1, H, W] tensor
+    for (int i0 = threadIdx.x; i0 < n_own; i0 += static_cast<int>(blockDim.x) * kFusedSplatBatch) {
       bool ok[kFusedSplatBatch];
       float dv[kFusedSplatBatch];
       PS_UNROLL
       for (int u = 0; u < kFusedSplatBatch; ++u) {
-        const int64_t i = i0 + int64_t(blockDim.x) * u;
-        const int64_t p = i < n_own ? b * HW + y0 * W + i : 0;
-        ok[u] = i < n_own && valid[p];
-        dv[u] = i < n_own ? static_cast<float>(disp[p]) : 0.f;
+        const int i = i0 + static_cast<int>(blockDim.x) * u;
+        ok[u] = i < n_own && valid[own_at + i];
+        dv[u] = i < n_own ? static_cast<float>(disp[own_at + i]) : 0.f;
       }
       PS_UNROLL
       for (int u = 0; u < kFusedSplatBatch; ++u) {
-        const int64_t i = i0 + int64_t(blockDim.x) * u;
+        const int i = i0 + static_cast<int>(blockDim.x) * u;
         if (i >= n_own) break;
-        const int64_t y = y0 + i / W, x = i - (i / W) * W;
-        const int64_t t = ok[u] ? target_column(x, baseline, dv[u], W) : -1;
+        const int ry = i / Wc, x = i - ry * Wc;
+        const int64_t y = y0 + ry, row_at = own_at + static_cast<int64_t>(ry) * W;  // row y in [B, 1, H, W]
+        const int t = ok[u] ? static_cast<int>(target_column(x, baseline, dv[u], W)) : -1;
         const bool won = t >= 0;
         const bool fallback = F > 0 && (D.row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u;
         // t's level-1 neighbours: t is landed, so every neighbour is in D_1 and those of level 1 are its holes
@@ -217,7 +223,8 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         // batch's loads before its stores (as in the passes)
         for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
           img_acc gq[kFusedPlaneBatch], eq[kFusedPlaneBatch], gp[kFusedPlaneBatch];
-          const img_t* const plane = grad + (b * C + c0) * HW + y * W;
+          const int64_t plane_at = (b * C + c0) * HW + y * W;  // row y of plane c0 in [B, C, H, W]
+          const img_t* const plane = grad + plane_at;
           PS_UNROLL
           for (int p = 0; p < kFusedPlaneBatch; ++p) {
             const bool in = c0 + p < C;
@@ -225,17 +232,16 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
             gp[p] = in && fallback ? static_cast<img_acc>(plane[p * HW + x]) : img_acc(0);
             eq[p] = img_acc(0);
           }
-          const disp_t* const dplane = grad_d + b * HW + y * W;
+          const disp_t* const dplane = grad_d + row_at;
           const disp_acc gqd = c0 == 0 && won ? static_cast<disp_acc>(dplane[t]) : disp_acc(0);
           const disp_acc gpd = c0 == 0 && fallback ? static_cast<disp_acc>(dplane[x]) : disp_acc(0);
           disp_acc eqd = disp_acc(0);
           if (ext) add_terms(m, y, t, c0, eq, eqd);
+          img_t* const dst = gimg + plane_at;
           PS_UNROLL
           for (int p = 0; p < kFusedPlaneBatch; ++p)
-            if (c0 + p < C)
-              gimg[(b * C + c0 + p) * HW + y * W + x] =
-                  static_cast<img_t>(gather_sum(won, gq[p], ext, eq[p], fallback, gp[p]));
-          if (c0 == 0) gdisp[b * HW + y * W + x] = static_cast<disp_t>(gather_sum(won, gqd, ext, eqd, fallback, gpd));
+            if (c0 + p < C) dst[p * HW + x] = static_cast<img_t>(gather_sum(won, gq[p], ext, eq[p], fallback, gp[p]));
+          if (c0 == 0) gdisp[row_at + x] = static_cast<disp_t>(gather_sum(won, gqd, ext, eqd, fallback, gpd));
         }
       }
     }

@@ -265,93 +265,100 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
     // loads issued before any of its atomics or stores, so one warp keeps several loads in flight (a warp has a
     // whole row, 16 columns a lane at W = 512, and at one load at a time their latency was most of the kernel's
     // time)
+    // Columns are 32-bit (W <= kFusedMaxWidth), and a row's planes are reached through row pointers: the 64-bit
+    // offset arithmetic per load and store was most of the splat's instructions.
+    const int Wc = static_cast<int>(W), nwords = static_cast<int>(words);
     for (int64_t y = l0 + warp; y < band.l1; y += warps) {
       const bool own = band.dist(y) == 0;
       const disp_t* const drow = disp_b + y * W;
       // the row's won bits (own rows): D_1's row, which step 2 writes after the splat
       uint32_t* const won = D.row(1, y - l0);
-      for (int64_t t = lane; t < W; t += 32) keys[t] = 0ull;
+      for (int t = lane; t < Wc; t += 32) keys[t] = 0ull;
       if (own)
-        for (int64_t w = lane; w < words; w += 32) won[w] = 0u;
+        for (int w = lane; w < nwords; w += 32) won[w] = 0u;
       __syncwarp();
-      for (int64_t x0 = lane; x0 < W; x0 += 32 * kFusedForwardSplatBatch) {
+      for (int x0 = lane; x0 < Wc; x0 += 32 * kFusedForwardSplatBatch) {
         float d[kFusedForwardSplatBatch];
         PS_UNROLL
         for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
-          const int64_t x = x0 + 32 * i;
-          d[i] = x < W ? static_cast<float>(drow[x]) : 0.f;
+          const int x = x0 + 32 * i;
+          d[i] = x < Wc ? static_cast<float>(drow[x]) : 0.f;
         }
         PS_UNROLL
         for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
-          const int64_t x = x0 + 32 * i, t = x < W ? target_column(x, baseline, d[i], W) : -1;
+          const int x = x0 + 32 * i;
+          const int t = x < Wc ? static_cast<int>(target_column(x, baseline, d[i], W)) : -1;
           if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d[i], x)));
         }
       }
       __syncwarp();
       uint32_t* const landed = D.row(0, y - l0);
       uint16_t* const wrow = own ? nullptr : winner_row(y);
+      const int64_t at = b * HW + y * W;  // row y of image b in a [B, 1, H, W] tensor
       // every lane runs the same iterations (the ballots' full mask)
-      for (int64_t t0 = 0; t0 < W; t0 += 32 * kFusedForwardSplatBatch) {
+      for (int t0 = 0; t0 < Wc; t0 += 32 * kFusedForwardSplatBatch) {
         // the source column of each of the lane's targets, -1 for none (or t >= W)
-        int64_t from[kFusedForwardSplatBatch];
+        int from[kFusedForwardSplatBatch];
         PS_UNROLL
         for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
-          const int64_t t = t0 + 32 * i + lane;
-          const unsigned long long key = t < W ? keys[t] : 0ull;
+          const int t = t0 + 32 * i + lane;
+          const unsigned long long key = t < Wc ? keys[t] : 0ull;
           const uint32_t ballot = __ballot_sync(0xffffffffu, key != 0ull);
-          if (lane == 0 && t0 + 32 * i < W) landed[t0 / 32 + i] = ballot;
-          from[i] = key != 0ull ? key_source(key) : -1;
+          if (lane == 0 && t0 + 32 * i < Wc) landed[t0 / 32 + i] = ballot;
+          from[i] = key != 0ull ? static_cast<int>(key_source(key)) : -1;
         }
         if (!own) {
           PS_UNROLL
           for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
-            const int64_t t = t0 + 32 * i + lane;
-            if (t < W) wrow[t] = from[i] >= 0 ? static_cast<uint16_t>(from[i]) : kFusedNoSource;
+            const int t = t0 + 32 * i + lane;
+            if (t < Wc) wrow[t] = from[i] >= 0 ? static_cast<uint16_t>(from[i]) : kFusedNoSource;
           }
           continue;
         }
         // a hole starts as its source pixel (F > 0) or 0 (F = 0); a pass overwrites it when it reaches the hole.
         // A winner's source gets its won bit (each source lands at one target, so wins at most once).
-        bool zero[kFusedForwardSplatBatch];
+        bool take[kFusedForwardSplatBatch];  // from[i] is the column whose values target i gets (else 0)
         PS_UNROLL
         for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
-          const int64_t t = t0 + 32 * i + lane;
+          const int t = t0 + 32 * i + lane;
           if (from[i] >= 0) atomicOr(won + (from[i] >> 5), 1u << (from[i] & 31));
-          zero[i] = from[i] < 0 && F == 0;
-          if (t < W) hole[b * HW + y * W + t] = from[i] < 0;
-          if (from[i] < 0) from[i] = t < W ? t : -1;
+          if (t < Wc) hole[at + t] = from[i] < 0;
+          if (from[i] < 0) from[i] = t < Wc && F > 0 ? t : -1;
+          take[i] = from[i] >= 0;
         }
         // the winners' values, kFusedPlaneBatch image planes' loads (and, with the first ones, the disparities')
         // before any of their stores: a loop of one plane an iteration (C is known only at run time) issued a
         // plane's loads after the previous plane's stores, so each plane waited for memory once more
         disp_t dv[kFusedForwardSplatBatch];
         PS_UNROLL
-        for (int i = 0; i < kFusedForwardSplatBatch; ++i) dv[i] = from[i] >= 0 && !zero[i] ? drow[from[i]] : disp_t(0);
+        for (int i = 0; i < kFusedForwardSplatBatch; ++i) dv[i] = take[i] ? drow[from[i]] : disp_t(0);
         for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
+          const img_t* const src = img_b + c0 * HW + y * W;  // row y of plane c0 of image b
+          img_t* const dst = out + (b * C + c0) * HW + y * W;
           img_t v[kFusedPlaneBatch][kFusedForwardSplatBatch];
           PS_UNROLL
           for (int p = 0; p < kFusedPlaneBatch; ++p)
             PS_UNROLL
             for (int i = 0; i < kFusedForwardSplatBatch; ++i)
-              v[p][i] = c0 + p < C && from[i] >= 0 && !zero[i] ? img_b[(c0 + p) * HW + y * W + from[i]] : img_t(0);
+              v[p][i] = c0 + p < C && take[i] ? src[p * HW + from[i]] : img_t(0);
           PS_UNROLL
           for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
-            const int64_t t = t0 + 32 * i + lane;
-            if (c0 == 0 && t < W) rdisp[b * HW + y * W + t] = dv[i];
+            const int t = t0 + 32 * i + lane;
+            if (c0 == 0 && t < Wc) rdisp[at + t] = dv[i];
           }
           PS_UNROLL
           for (int p = 0; p < kFusedPlaneBatch; ++p)
             PS_UNROLL
             for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
-              const int64_t t = t0 + 32 * i + lane;
-              if (c0 + p < C && t < W) out[(b * C + c0 + p) * HW + y * W + t] = v[p][i];
+              const int t = t0 + 32 * i + lane;
+              if (c0 + p < C && t < Wc) dst[p * HW + t] = v[p][i];
             }
         }
       }
       if (own) {
         // valid: the source won its target (its key is the target's; keys are unique, so that is its won bit)
         __syncwarp();
-        for (int64_t x = lane; x < W; x += 32) valid[b * HW + y * W + x] = ((won[x >> 5] >> (x & 31)) & 1u) != 0u;
+        for (int x = lane; x < Wc; x += 32) valid[at + x] = ((won[x >> 5] >> (x & 31)) & 1u) != 0u;
       }
       __syncwarp();  // the warp's next row reuses its keys and won bits
     }
