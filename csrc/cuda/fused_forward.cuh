@@ -56,11 +56,14 @@ constexpr int kFusedThreads = 256;
 constexpr int kFusedForwardBlocks = 2;
 constexpr uint16_t kFusedNoSource = 0xffffu;
 // the columns a lane handles at once: kFusedSplatBatch in the backward's landed masks and gather
-// (render_fused_backward_kernel), kFusedForwardSplatBatch in the forward's splat (step 1; 128 registers at 2 blocks
-// an SM: 8 columns take 124, no spills; 16 spill 304 bytes). On the H200 (2026-12-22) 8 timed the same as 4: 41.4
-// against 41.2 us at 8x3x256x512.
+// (render_fused_backward_kernel); in the forward's splat (step 1), kFusedForwardKeyBatch for the disparities'
+// loads and the z-buffer atomics, kFusedForwardSplatBatch for reading the keys and the winners' values (128
+// registers at 2 blocks an SM: 8 and 16 take 122, no spills; 16 for both spilled 304 bytes). On the H200
+// (2026-12-22) 8 for both timed the same as 4: 41.4 against 41.2 us at 8x3x256x512; on the H100 (2026-12-22,
+// docs/benchmarks.md) 16 disparities at once against 8 were 0.987 at 8x3x256x512, 0.965 at 16x3x1024x2048.
 constexpr int kFusedSplatBatch = 4;
 constexpr int kFusedForwardSplatBatch = 8;
+constexpr int kFusedForwardKeyBatch = 16;
 // the image planes whose winners' values a lane of the splat loads at once (3: RGB in one round)
 constexpr int kFusedPlaneBatch = 3;
 
@@ -261,11 +264,10 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
     auto winner_row = [&](int64_t y) { return winners + (y < band.y0 ? band.y0 - 1 - y : F + y - band.y1) * W; };
     if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
 
-    // 1. the splat, a warp per row. A lane's columns go in batches of kFusedForwardSplatBatch, each batch's global
-    // loads issued before any of its atomics or stores, so one warp keeps several loads in flight (a warp has a
-    // whole row, 16 columns a lane at W = 512, and at one load at a time their latency was most of the kernel's
-    // time)
-    // Columns are 32-bit (W <= kFusedMaxWidth), and a row's planes are reached through row pointers: the 64-bit
+    // 1. the splat, a warp per row. A lane's columns go in batches (kFusedForwardKeyBatch, then
+    // kFusedForwardSplatBatch), each batch's global loads issued before any of its atomics or stores, so one warp
+    // keeps several loads in flight (a warp has a whole row, 16 columns a lane at W = 512, and at one load at a time
+    // their latency was most of the kernel's time). Columns are 32-bit (W <= kFusedMaxWidth), and a row's planes are reached through row pointers: the 64-bit
     // offset arithmetic per load and store was most of the splat's instructions.
     const int Wc = static_cast<int>(W), nwords = static_cast<int>(words);
     for (int64_t y = l0 + warp; y < band.l1; y += warps) {
@@ -277,15 +279,15 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
       if (own)
         for (int w = lane; w < nwords; w += 32) won[w] = 0u;
       __syncwarp();
-      for (int x0 = lane; x0 < Wc; x0 += 32 * kFusedForwardSplatBatch) {
-        float d[kFusedForwardSplatBatch];
+      for (int x0 = lane; x0 < Wc; x0 += 32 * kFusedForwardKeyBatch) {
+        float d[kFusedForwardKeyBatch];
         PS_UNROLL
-        for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
+        for (int i = 0; i < kFusedForwardKeyBatch; ++i) {
           const int x = x0 + 32 * i;
           d[i] = x < Wc ? static_cast<float>(drow[x]) : 0.f;
         }
         PS_UNROLL
-        for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
+        for (int i = 0; i < kFusedForwardKeyBatch; ++i) {
           const int x = x0 + 32 * i;
           const int t = x < Wc ? static_cast<int>(target_column(x, baseline, d[i], W)) : -1;
           if (t >= 0) atomicMax(keys + t, static_cast<unsigned long long>(zkey(d[i], x)));
