@@ -70,8 +70,9 @@ constexpr int kFusedPlaneBatch = 3;
 // Geometry of one launch: R own rows per band, reach (= F) halo rows on each side whose splat the band redoes,
 // ext_rows = R + 2F the most rows of one band, words = ceil(W / 32) mask words per row. Shared memory, in this
 // order: the warps' z-buffers (warps x W keys), which after the splat hold the pass lists (ext_rows x W entries,
-// each (r << 16) | x for the pixel at row index r, column x), then the halo rows' winners (2F x W), then the masks D_0..D_F (max(F, 1) + 1 x ext_rows x words; during the
-// splat D_1's own rows hold the won bits, the sources that won their target) and the list counts.
+// each (r << 16) | x for the pixel at row index r, column x), then the halo rows' winners (2F x W), then the masks
+// D_0..D_F (max(F, 1) + 1 x ext_rows x words; during the splat D_1's own rows hold the won bits, the sources that
+// won their target) and the list counts.
 struct FusedLaunch {
   int64_t R = 0, bands_per_image = 0, bands = 0, reach = 0, ext_rows = 0, words = 0;
   size_t keys_bytes = 0, winners_offset = 0, masks_offset = 0, counts_offset = 0, smem = 0;
@@ -166,8 +167,8 @@ struct FusedMasks {
       return left | (((c >> s) & 1u) << 1) | (right << 2);
     };
     uint32_t m = 0u;
-    if (r > 0) m |= three(r - 1);              // neighbours 0, 1, 2
-    const uint32_t mid = three(r);             // neighbours 3, 4: columns x - 1, x + 1
+    if (r > 0) m |= three(r - 1);  // neighbours 0, 1, 2
+    const uint32_t mid = three(r);  // neighbours 3, 4: columns x - 1, x + 1
     m |= ((mid & 1u) << 3) | (((mid >> 2) & 1u) << 4);
     if (r + 1 < n_rows) m |= three(r + 1) << 5;  // neighbours 5, 6, 7
     return m;
@@ -267,8 +268,9 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
     // 1. the splat, a warp per row. A lane's columns go in batches (kFusedForwardKeyBatch, then
     // kFusedForwardSplatBatch), each batch's global loads issued before any of its atomics or stores, so one warp
     // keeps several loads in flight (a warp has a whole row, 16 columns a lane at W = 512, and at one load at a time
-    // their latency was most of the kernel's time). Columns are 32-bit (W <= kFusedMaxWidth), and a row's planes are reached through row pointers: the 64-bit
-    // offset arithmetic per load and store was most of the splat's instructions.
+    // their latency was most of the kernel's time). Columns are 32-bit (W <= kFusedMaxWidth), and a row's planes
+    // are reached through row pointers: the 64-bit offset arithmetic per load and store was most of the splat's
+    // instructions.
     const int Wc = static_cast<int>(W), nwords = static_cast<int>(words);
     for (int64_t y = l0 + warp; y < band.l1; y += warps) {
       const bool own = band.dist(y) == 0;
