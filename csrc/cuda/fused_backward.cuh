@@ -41,7 +41,8 @@ constexpr int kFusedBackwardBlocks = 2;
 
 // Geometry of one launch: R own rows per band; mask_rows = R + 4F the most rows of one band's masks, term_rows =
 // R + 2F the rows whose terms a band keeps (term row y at y - y0 + F), words = ceil(W / 32). Shared memory: the
-// pass lists (term_rows x W entries, each (term row << 16) | x), then the masks D_0..D_F (F + 1 x mask_rows x words) and the list counts.
+// pass lists (term_rows x W entries, each (term row << 16) | x; then the gather's deferred pixels), the masks
+// D_0..D_F (F + 1 x mask_rows x words) and the list counts.
 struct FusedBackwardLaunch {
   int64_t R = 0, bands_per_image = 0, bands = 0, mask_rows = 0, term_rows = 0, words = 0;
   size_t masks_offset = 0, counts_offset = 0, smem = 0;
@@ -120,7 +121,9 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         if (c0 == 0) sum_d += at_d[nb_dy(i) * W + nb_dx(i)];
       }
     };
-    if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
+    // counts[k]: level k's list (k <= kFusedMaxFill); counts[kFusedMaxFill + 1]: the gather's deferred pixels
+    int* const n_deferred = counts + kFusedMaxFill + 1;
+    if (threadIdx.x <= kFusedMaxFill + 1) counts[threadIdx.x] = 0;
     if (F > 0) {
       // 1. the landed mask, a warp per row (a lane's loads in batches of kFusedSplatBatch, as in the forward's
       // splat), then D_1..D_F
@@ -192,10 +195,48 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       }
     }
     // 3. the gather at the band's own source pixels, kFusedSplatBatch of them a thread at once: their valid bits and
-    // disparities loaded first, so those loads overlap
-    // (32-bit pixel indices within the band: R W < 2^31)
+    // disparities loaded first, so those loads overlap. A source whose target has a level-1 neighbour (about 1.5 %
+    // of the sources at 8x3x256x512) also sums the terms around its target: it is deferred to a list (in the pass
+    // lists' buffer, free after the passes) and done after a barrier, a thread each, so that the other lanes of its
+    // warp do not wait for that sum (inline, nearly every warp had such a lane and ran it; it was most of the
+    // gather's instructions)
+    // (32-bit pixel indices within the band: R W < 2^31; a deferred entry is (ry << 16) | x, ry = y - y0)
     const int n_own = static_cast<int>((band.y1 - y0) * W);
     const int64_t own_at = b * HW + y0 * W;  // the band's first pixel in a [B, 1, H, W] tensor
+    // t's level-1 neighbours: t is landed, so every neighbour is in D_1 and those of level 1 are its holes
+    auto target_neighbours = [&](int64_t y, int t) {
+      return D.neighbour_bits(y - l0, t,
+                              [&](int64_t rr, int64_t w) { return ~D.row(0, rr)[w] & fused_column_bits(w, W); });
+    };
+    // gather_backward_term_pixel's sum at (y, x) for kFusedPlaneBatch planes at once, the disparity with the first,
+    // each batch's loads before its stores (as in the passes); m: t's level-1 neighbours
+    auto gather_at = [&](int64_t y, int x, int t, bool fallback, uint32_t m) {
+      const bool won = t >= 0, ext = m != 0u;
+      const int64_t row_at = b * HW + y * W;  // row y in [B, 1, H, W]
+      for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
+        img_acc gq[kFusedPlaneBatch], eq[kFusedPlaneBatch], gp[kFusedPlaneBatch];
+        const int64_t plane_at = (b * C + c0) * HW + y * W;  // row y of plane c0 in [B, C, H, W]
+        const img_t* const plane = grad + plane_at;
+        PS_UNROLL
+        for (int p = 0; p < kFusedPlaneBatch; ++p) {
+          const bool in = c0 + p < C;
+          gq[p] = in && won ? static_cast<img_acc>(plane[p * HW + t]) : img_acc(0);
+          gp[p] = in && fallback ? static_cast<img_acc>(plane[p * HW + x]) : img_acc(0);
+          eq[p] = img_acc(0);
+        }
+        const disp_t* const dplane = grad_d + row_at;
+        const disp_acc gqd = c0 == 0 && won ? static_cast<disp_acc>(dplane[t]) : disp_acc(0);
+        const disp_acc gpd = c0 == 0 && fallback ? static_cast<disp_acc>(dplane[x]) : disp_acc(0);
+        disp_acc eqd = disp_acc(0);
+        if (ext) add_terms(m, y, t, c0, eq, eqd);
+        img_t* const dst = gimg + plane_at;
+        PS_UNROLL
+        for (int p = 0; p < kFusedPlaneBatch; ++p)
+          if (c0 + p < C) dst[p * HW + x] = static_cast<img_t>(gather_sum(won, gq[p], ext, eq[p], fallback, gp[p]));
+        if (c0 == 0) gdisp[row_at + x] = static_cast<disp_t>(gather_sum(won, gqd, ext, eqd, fallback, gpd));
+      }
+    };
+    auto is_fallback = [&](int64_t y, int x) { return F > 0 && (D.row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u; };
     for (int i0 = threadIdx.x; i0 < n_own; i0 += static_cast<int>(blockDim.x) * kFusedSplatBatch) {
       bool ok[kFusedSplatBatch];
       float dv[kFusedSplatBatch];
@@ -210,39 +251,24 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         const int i = i0 + static_cast<int>(blockDim.x) * u;
         if (i >= n_own) break;
         const int ry = i / Wc, x = i - ry * Wc;
-        const int64_t y = y0 + ry, row_at = own_at + static_cast<int64_t>(ry) * W;  // row y in [B, 1, H, W]
+        const int64_t y = y0 + ry;
         const int t = ok[u] ? static_cast<int>(target_column(x, baseline, dv[u], W)) : -1;
-        const bool won = t >= 0;
-        const bool fallback = F > 0 && (D.row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u;
-        // t's level-1 neighbours: t is landed, so every neighbour is in D_1 and those of level 1 are its holes
-        const uint32_t m = won && F > 0 ? D.neighbour_bits(y - l0, t, [&](int64_t rr, int64_t w) {
-          return ~D.row(0, rr)[w] & fused_column_bits(w, W);
-        }) : 0u;
-        const bool ext = m != 0u;
-        // gather_backward_term_pixel's sum for kFusedPlaneBatch planes at once, the disparity with the first, each
-        // batch's loads before its stores (as in the passes)
-        for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
-          img_acc gq[kFusedPlaneBatch], eq[kFusedPlaneBatch], gp[kFusedPlaneBatch];
-          const int64_t plane_at = (b * C + c0) * HW + y * W;  // row y of plane c0 in [B, C, H, W]
-          const img_t* const plane = grad + plane_at;
-          PS_UNROLL
-          for (int p = 0; p < kFusedPlaneBatch; ++p) {
-            const bool in = c0 + p < C;
-            gq[p] = in && won ? static_cast<img_acc>(plane[p * HW + t]) : img_acc(0);
-            gp[p] = in && fallback ? static_cast<img_acc>(plane[p * HW + x]) : img_acc(0);
-            eq[p] = img_acc(0);
-          }
-          const disp_t* const dplane = grad_d + row_at;
-          const disp_acc gqd = c0 == 0 && won ? static_cast<disp_acc>(dplane[t]) : disp_acc(0);
-          const disp_acc gpd = c0 == 0 && fallback ? static_cast<disp_acc>(dplane[x]) : disp_acc(0);
-          disp_acc eqd = disp_acc(0);
-          if (ext) add_terms(m, y, t, c0, eq, eqd);
-          img_t* const dst = gimg + plane_at;
-          PS_UNROLL
-          for (int p = 0; p < kFusedPlaneBatch; ++p)
-            if (c0 + p < C) dst[p * HW + x] = static_cast<img_t>(gather_sum(won, gq[p], ext, eq[p], fallback, gp[p]));
-          if (c0 == 0) gdisp[row_at + x] = static_cast<disp_t>(gather_sum(won, gqd, ext, eqd, fallback, gpd));
+        if (t >= 0 && F > 0 && target_neighbours(y, t) != 0u) {
+          list[atomicAdd(n_deferred, 1)] = (static_cast<uint32_t>(ry) << 16) | static_cast<uint32_t>(x);
+          continue;
         }
+        gather_at(y, x, t, is_fallback(y, x), 0u);
+      }
+    }
+    if (F > 0) {
+      __syncthreads();  // the deferred list is complete
+      const int n = *n_deferred;
+      for (int j = threadIdx.x; j < n; j += blockDim.x) {
+        const int ry = static_cast<int>(list[j] >> 16), x = static_cast<int>(list[j] & 0xffffu);
+        const int64_t y = y0 + ry;
+        // the same target as above (the same arithmetic on the same disparity); it won, being deferred
+        const int t = static_cast<int>(target_column(x, baseline, static_cast<float>(disp[own_at + ry * W + x]), W));
+        gather_at(y, x, t, is_fallback(y, x), target_neighbours(y, t));
       }
     }
     __syncthreads();  // the next band rewrites the masks, the lists and the scratch
