@@ -10,7 +10,9 @@
 //      fill_backward_term, in the same order and arithmetic), in scratch of the block's own: a source of the band
 //      gathers the terms of its target's level-1 neighbours, up to one row out, and a level-k term sums the
 //      level-(k+1) terms around it, one row further out;
-//   3. the gather (gather_backward_term_pixel's sum) at every source pixel of the band's own rows.
+//   3. the gather (gather_backward_term_pixel's sum) at every source pixel of the band's own rows; a source whose
+//      target has a level-1 neighbour (it also sums the terms around its target) is deferred to a list and done
+//      after a barrier.
 // The levels used are exact: a term at most k rows out counts neighbours at most k + 1 rows out of levels up to
 // k + 1, and such a level needs landed pixels at most 2k rows out (pixels of a smaller level, nearer); a fallback
 // (level beyond F) at the band's own rows needs F rows. __syncthreads separates the steps and the passes.
