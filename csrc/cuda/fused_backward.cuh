@@ -33,12 +33,13 @@
 
 namespace pseudostereo {
 
-// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 112 registers a thread (ptxas -v, sm_90,
+// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 122 registers a thread (ptxas -v, sm_90,
 // float), no spills, since the term passes and the gather load kFusedPlaneBatch planes at once (2026-12-22, H200,
 // docs/benchmarks.md, "Fewer barriers a band"): against one plane at a time at 4 blocks (64 registers), 0.970 at
 // 8x3x256x512, 0.892 at 2x3x375x1242 and 0.654 at 16x3x1024x2048. The batched term passes alone at 3 blocks (80
 // registers) were 1.158 at 8x3x256x512, and at 4 blocks they spilled (1.04-1.07). Before the batches, 4 blocks had
-// taken the backward at 8x3x256x512 from 96.8 to 81.0 us against 3 on the H100 (2026-12-21).
+// taken the backward at 8x3x256x512 from 96.8 to 81.0 us against 3 on the H100 (2026-12-21). 112 registers until the
+// gather deferred its sources with target terms (2026-12-22).
 constexpr int kFusedBackwardBlocks = 2;
 
 // Geometry of one launch: R own rows per band; mask_rows = R + 4F the most rows of one band's masks, term_rows =
