@@ -234,6 +234,15 @@ def test_emulated_fused_band_rows_fill_whole_waves(harness, B, H, W, backward, b
     assert harness.fused_rows(B, H, W, 4, backward, 0, 132, by_registers) == rows
 
 
+@pytest.mark.parametrize("d", [1, 2, 3, 7, 31, 32, 33, 96, 100, 375, 511, 512, 513, 1242, 2047, 2048, 65535])
+def test_emulated_fused_divider_is_exact(harness, d):
+    """FusedDivider (fused_forward.cuh, the fused backward's row of a band pixel) is n // d for the smallest and the
+    largest n it is used for (n < 2^31)."""
+    count = 20000
+    n = torch.cat([torch.arange(count), torch.arange(2**31 - count, 2**31)]).to(torch.int64)
+    assert torch.equal(harness.fused_div(d, count), n // d)
+
+
 def test_emulated_fused_band_rows_honours_the_setting_and_edge_cases(harness):
     """PSEUDOSTEREO_CUDA_BAND_ROWS (rows > 0) is taken as given; an empty batch and a band that fits nowhere give
     1 row, which the launch then refuses (its shared memory is over the limit)."""

@@ -45,7 +45,10 @@ constexpr int kFusedBackwardBlocks = 2;
 // Geometry of one launch: R own rows per band; mask_rows = R + 4F the most rows of one band's masks, term_rows =
 // R + 2F the rows whose terms a band keeps (term row y at y - y0 + F), words = ceil(W / 32). Shared memory: the
 // pass lists (term_rows x W entries, each (term row << 16) | x; then the gather's deferred pixels), the masks
-// D_0..D_F (F + 1 x mask_rows x words) and the list counts.
+// D_0..D_F (F + 1 x mask_rows x words), the list counts (kFusedBackwardCounts ints) and the edge mask of the own
+// rows (R x words: the landed pixels with a hole among their 8 neighbours, the targets whose sources the gather
+// defers), which the kernel finds after the counts.
+constexpr int kFusedBackwardCounts = 16;  // the list counts: kFusedMaxFill + 2 used
 struct FusedBackwardLaunch {
   int64_t R = 0, bands_per_image = 0, bands = 0, mask_rows = 0, term_rows = 0, words = 0;
   size_t masks_offset = 0, counts_offset = 0, smem = 0;
@@ -62,7 +65,7 @@ inline FusedBackwardLaunch fused_backward_geometry(int64_t B, int64_t H, int64_t
   L.words = (W + 31) / 32;
   L.masks_offset = (static_cast<size_t>(L.term_rows) * W * sizeof(uint32_t) + 15) / 16 * 16;
   L.counts_offset = L.masks_offset + static_cast<size_t>(F + 1) * L.mask_rows * L.words * sizeof(uint32_t);
-  L.smem = L.counts_offset + 16 * sizeof(int);
+  L.smem = L.counts_offset + kFusedBackwardCounts * sizeof(int) + static_cast<size_t>(R) * L.words * sizeof(uint32_t);
   return L;
 }
 
@@ -90,14 +93,17 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
   uint32_t* const list = reinterpret_cast<uint32_t*>(fused_smem);
   uint32_t* const masks = reinterpret_cast<uint32_t*>(fused_smem + masks_offset);
   int* const counts = reinterpret_cast<int*>(fused_smem + counts_offset);
+  uint32_t* const edge = reinterpret_cast<uint32_t*>(fused_smem + counts_offset + kFusedBackwardCounts * sizeof(int));
   const int warps = blockDim.x / 32, warp = threadIdx.x / 32, lane = threadIdx.x & 31;
   const int64_t HW = H * W, words = (W + 31) / 32, term_rows = R + 2 * F;
   const int Wc = static_cast<int>(W);  // columns are 32-bit (W <= kFusedMaxWidth)
+  const int nw = static_cast<int>(words);
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
     // mask rows [l0, l1): the band's own rows [y0, y1) and 2F more on each side, within the image
     const Band band(g, bands_per_image, R, H, 2 * F, 0);
     const int64_t b = band.b, l0 = band.l0, y0 = band.y0;
     const FusedMasks D{masks, band.l1 - band.l0, words, W};  // row index r: row l0 + r
+    const int own_rows = static_cast<int>(band.y1 - y0);
     // bit i: neighbour i of (y, x) is in the image and has level j. The mask rows hold every image row that a
     // term or the gather looks at (at most F + 1 <= 2F rows outside the band), so the rows outside them are
     // outside the image.
@@ -149,6 +155,20 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       }
       __syncthreads();
       D.grow(F);
+      // the edge mask of the own rows: D_0 and a hole among the 8 neighbours (rows beyond the mask rows are outside
+      // the image); read by the gather after the passes' barriers
+      for (int j = threadIdx.x; j < own_rows * nw; j += blockDim.x) {
+        const int ry = j / nw, w = j - ry * nw;
+        const int64_t r = y0 - l0 + ry;
+        uint32_t near = 0u;  // columns with a hole at most one column away, in rows r - 1 .. r + 1
+        for (int64_t rr = r > 0 ? r - 1 : r; rr <= r + 1 && rr < D.n_rows; ++rr) {
+          const uint32_t* const d0 = D.row(0, rr);
+          const uint32_t h = ~d0[w] & fused_column_bits(w, W);
+          const uint32_t hl = w > 0 ? ~d0[w - 1] : 0u, hr = w + 1 < nw ? ~d0[w + 1] & fused_column_bits(w + 1, W) : 0u;
+          near |= h | (h << 1) | (hl >> 31) | (h >> 1) | (hr << 31);
+        }
+        edge[j] = D.row(0, r)[w] & near;
+      }
       // 2. the terms, k = F..1
       // (level k's list at the front of the list buffer when F - k is even, else at its end; pass k lists level
       // k - 1 while it computes level k's terms, so one barrier ends both)
@@ -197,81 +217,144 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         __syncthreads();  // the next pass reads these terms and the list of its level
       }
     }
-    // 3. the gather at the band's own source pixels, kFusedSplatBatch of them a thread at once: their valid bits and
-    // disparities loaded first, so those loads overlap. A source whose target has a level-1 neighbour (about 1.5 %
-    // of the sources at 8x3x256x512) also sums the terms around its target: it is deferred to a list (in the pass
-    // lists' buffer, free after the passes) and done after a barrier, a thread each, so that the other lanes of its
-    // warp do not wait for that sum (inline, nearly every warp had such a lane and ran it; it was most of the
-    // gather's instructions)
-    // (32-bit pixel indices within the band: R W < 2^31; a deferred entry is (ry << 16) | x, ry = y - y0)
-    const int n_own = static_cast<int>((band.y1 - y0) * W);
-    const int64_t own_at = b * HW + y0 * W;  // the band's first pixel in a [B, 1, H, W] tensor
+    // 3. the gather at the band's own source pixels. Most sources only copy their target's gradient (or are not
+    // valid and get 0): a source whose target is in the edge mask (it also sums the terms of its target's level-1
+    // neighbours; about 1.5 % of the sources at 8x3x256x512) or that is a fallback pixel (a hole beyond F levels)
+    // is deferred to a list (in the pass lists' buffer, free after the passes) and done after a barrier, a thread
+    // each, so that the other lanes of its warp do not wait for it (inline, nearly every warp had such a lane and
+    // ran it; it was most of the gather's instructions). Pixels are addressed by 32-bit offsets within the band,
+    // i = ry W + x (R W < 2^31), from the band's first pixel; a deferred entry is (ry << 16) | x, ry = y - y0.
+    const int64_t own_at = b * HW + y0 * W;      // the band's first pixel in a [B, 1, H, W] tensor
+    const int64_t img_at = b * C * HW + y0 * W;  // and in plane 0 of a [B, C, H, W] tensor
+    const uint32_t* const fallen = D.row(F, y0 - l0);  // D_F of the own rows (F > 0): its zeros take the fallback
+    // bit x of own row ry of a mask of the own rows (nw words a row)
+    auto bit = [nw](const uint32_t* m, int ry, int x) { return ((m[ry * nw + (x >> 5)] >> (x & 31)) & 1u) != 0u; };
     // t's level-1 neighbours: t is landed, so every neighbour is in D_1 and those of level 1 are its holes
-    auto target_neighbours = [&](int64_t y, int t) {
-      return D.neighbour_bits(y - l0, t,
+    auto target_neighbours = [&](int ry, int t) {
+      return D.neighbour_bits(y0 - l0 + ry, t,
                               [&](int64_t rr, int64_t w) { return ~D.row(0, rr)[w] & fused_column_bits(w, W); });
     };
-    // gather_backward_term_pixel's sum at (y, x) for kFusedPlaneBatch planes at once, the disparity with the first,
-    // each batch's loads before its stores (as in the passes); m: t's level-1 neighbours
-    auto gather_at = [&](int64_t y, int x, int t, bool fallback, uint32_t m) {
+    // gather_backward_term_pixel's sum at (y0 + ry, x) (any case), kFusedPlaneBatch planes at once, the disparity
+    // with the first, each batch's loads before its stores (as in the passes); t: the target column (-1: none
+    // won); m: t's level-1 neighbours
+    auto gather_at = [&](int ry, int x, int t, bool fallback, uint32_t m) {
       const bool won = t >= 0, ext = m != 0u;
-      const int64_t row_at = b * HW + y * W;  // row y in [B, 1, H, W]
+      const int src = ry * Wc + x, dst = ry * Wc + t;  // dst read only when won
       for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
+        const img_t* const plane = grad + img_at + c0 * HW;
         img_acc gq[kFusedPlaneBatch], eq[kFusedPlaneBatch], gp[kFusedPlaneBatch];
-        const int64_t plane_at = (b * C + c0) * HW + y * W;  // row y of plane c0 in [B, C, H, W]
-        const img_t* const plane = grad + plane_at;
         PS_UNROLL
         for (int p = 0; p < kFusedPlaneBatch; ++p) {
           const bool in = c0 + p < C;
-          gq[p] = in && won ? static_cast<img_acc>(plane[p * HW + t]) : img_acc(0);
-          gp[p] = in && fallback ? static_cast<img_acc>(plane[p * HW + x]) : img_acc(0);
+          gq[p] = in && won ? static_cast<img_acc>(plane[p * HW + dst]) : img_acc(0);
+          gp[p] = in && fallback ? static_cast<img_acc>(plane[p * HW + src]) : img_acc(0);
           eq[p] = img_acc(0);
         }
-        const disp_t* const dplane = grad_d + row_at;
-        const disp_acc gqd = c0 == 0 && won ? static_cast<disp_acc>(dplane[t]) : disp_acc(0);
-        const disp_acc gpd = c0 == 0 && fallback ? static_cast<disp_acc>(dplane[x]) : disp_acc(0);
+        const disp_acc gqd = c0 == 0 && won ? static_cast<disp_acc>(grad_d[own_at + dst]) : disp_acc(0);
+        const disp_acc gpd = c0 == 0 && fallback ? static_cast<disp_acc>(grad_d[own_at + src]) : disp_acc(0);
         disp_acc eqd = disp_acc(0);
-        if (ext) add_terms(m, y, t, c0, eq, eqd);
-        img_t* const dst = gimg + plane_at;
+        if (ext) add_terms(m, y0 + ry, t, c0, eq, eqd);
+        img_t* const out = gimg + img_at + c0 * HW;
         PS_UNROLL
         for (int p = 0; p < kFusedPlaneBatch; ++p)
-          if (c0 + p < C) dst[p * HW + x] = static_cast<img_t>(gather_sum(won, gq[p], ext, eq[p], fallback, gp[p]));
-        if (c0 == 0) gdisp[row_at + x] = static_cast<disp_t>(gather_sum(won, gqd, ext, eqd, fallback, gpd));
+          if (c0 + p < C) out[p * HW + src] = static_cast<img_t>(gather_sum(won, gq[p], ext, eq[p], fallback, gp[p]));
+        if (c0 == 0) gdisp[own_at + src] = static_cast<disp_t>(gather_sum(won, gqd, ext, eqd, fallback, gpd));
       }
     };
-    auto is_fallback = [&](int64_t y, int x) { return F > 0 && (D.row(F, y - l0)[x >> 5] & (1u << (x & 31))) == 0u; };
-    for (int i0 = threadIdx.x; i0 < n_own; i0 += static_cast<int>(blockDim.x) * kFusedSplatBatch) {
-      bool ok[kFusedSplatBatch];
-      float dv[kFusedSplatBatch];
+    // The main loop, kFusedSplatBatch sources a thread at once (their valid bits and disparities loaded first, so
+    // those loads overlap). np: std::integral_constant<int, NP>; NP > 0: the image has NP planes, whose band
+    // pointers are kept (a pixel's address is then one 32-bit offset from one of them); NP = 0: any C, through
+    // gather_at. A copied gradient is gather_sum's with won and nothing else: the target's value, converted to the
+    // accumulation type and back.
+    const int n_own = own_rows * Wc;
+    const FusedDivider by_w(static_cast<uint32_t>(Wc));
+    auto gather_main = [&](auto np) {
+      constexpr int NP = decltype(np)::value;
+      constexpr int NPtr = NP > 0 ? NP : 1;
+      const img_t* gband[NPtr];
+      img_t* oband[NPtr];
       PS_UNROLL
-      for (int u = 0; u < kFusedSplatBatch; ++u) {
-        const int i = i0 + static_cast<int>(blockDim.x) * u;
-        ok[u] = i < n_own && valid[own_at + i];
-        dv[u] = i < n_own ? static_cast<float>(disp[own_at + i]) : 0.f;
-      }
-      PS_UNROLL
-      for (int u = 0; u < kFusedSplatBatch; ++u) {
-        const int i = i0 + static_cast<int>(blockDim.x) * u;
-        if (i >= n_own) break;
-        const int ry = i / Wc, x = i - ry * Wc;
-        const int64_t y = y0 + ry;
-        const int t = ok[u] ? static_cast<int>(target_column(x, baseline, dv[u], W)) : -1;
-        if (t >= 0 && F > 0 && target_neighbours(y, t) != 0u) {
-          list[atomicAdd(n_deferred, 1)] = (static_cast<uint32_t>(ry) << 16) | static_cast<uint32_t>(x);
-          continue;
+      for (int p = 0; p < NPtr; ++p)
+        gband[p] = fused_opaque(grad + img_at + p * HW), oband[p] = fused_opaque(gimg + img_at + p * HW);
+      const disp_t* const gdband = fused_opaque(grad_d + own_at);
+      disp_t* const odband = fused_opaque(gdisp + own_at);
+      const bool* const vband = fused_opaque(valid + own_at);
+      const disp_t* const dband = fused_opaque(disp + own_at);
+      for (int i0 = threadIdx.x; i0 < n_own; i0 += static_cast<int>(blockDim.x) * kFusedSplatBatch) {
+        bool ok[kFusedSplatBatch];
+        float dv[kFusedSplatBatch];
+        PS_UNROLL
+        for (int u = 0; u < kFusedSplatBatch; ++u) {
+          const int i = i0 + static_cast<int>(blockDim.x) * u;
+          ok[u] = i < n_own && vband[i];
+          dv[u] = i < n_own ? static_cast<float>(dband[i]) : 0.f;
         }
-        gather_at(y, x, t, is_fallback(y, x), 0u);
+        // each source's target (-1: none won) and whether it is deferred (then it writes nothing here)
+        int tu[kFusedSplatBatch];
+        bool here[kFusedSplatBatch];
+        PS_UNROLL
+        for (int u = 0; u < kFusedSplatBatch; ++u) {
+          const int i = i0 + static_cast<int>(blockDim.x) * u;
+          here[u] = i < n_own;
+          tu[u] = -1;
+          if (!here[u]) continue;
+          const int ry = static_cast<int>(by_w.div(static_cast<uint32_t>(i))), x = i - ry * Wc;
+          tu[u] = ok[u] ? static_cast<int>(target_column(x, baseline, dv[u], W)) : -1;
+          if (F > 0 && ((tu[u] >= 0 && bit(edge, ry, tu[u])) || !bit(fallen, ry, x))) {
+            list[atomicAdd(n_deferred, 1)] = (static_cast<uint32_t>(ry) << 16) | static_cast<uint32_t>(x);
+            here[u] = false;
+          }
+        }
+        if constexpr (NP == 0) {
+          PS_UNROLL
+          for (int u = 0; u < kFusedSplatBatch; ++u) {
+            if (!here[u]) continue;
+            const int i = i0 + static_cast<int>(blockDim.x) * u;
+            const int ry = static_cast<int>(by_w.div(static_cast<uint32_t>(i))), x = i - ry * Wc;
+            gather_at(ry, x, tu[u], false, 0u);
+          }
+        } else {
+          // the targets' gradients of all the thread's sources loaded before any of their stores (a store may
+          // alias a later load as far as the compiler knows, so one source at a time waited for memory once each)
+          img_t v[kFusedSplatBatch][NPtr];
+          disp_t vd[kFusedSplatBatch];
+          PS_UNROLL
+          for (int u = 0; u < kFusedSplatBatch; ++u) {
+            const int i = i0 + static_cast<int>(blockDim.x) * u;
+            const int ry = static_cast<int>(by_w.div(static_cast<uint32_t>(i)));
+            const int dst = ry * Wc + tu[u];
+            const bool won = here[u] && tu[u] >= 0;
+            PS_UNROLL
+            for (int p = 0; p < NP; ++p)
+              v[u][p] = won ? static_cast<img_t>(static_cast<img_acc>(gband[p][dst])) : img_t(0);
+            vd[u] = won ? static_cast<disp_t>(static_cast<disp_acc>(gdband[dst])) : disp_t(0);
+          }
+          PS_UNROLL
+          for (int u = 0; u < kFusedSplatBatch; ++u) {
+            if (!here[u]) continue;
+            const int i = i0 + static_cast<int>(blockDim.x) * u;
+            PS_UNROLL
+            for (int p = 0; p < NP; ++p) oband[p][i] = v[u][p];
+            odband[i] = vd[u];
+          }
+        }
       }
-    }
+    };
+    if (C == 3)
+      gather_main(std::integral_constant<int, 3>{});
+    else if (C == 1)
+      gather_main(std::integral_constant<int, 1>{});
+    else
+      gather_main(std::integral_constant<int, 0>{});
     if (F > 0) {
       __syncthreads();  // the deferred list is complete
       const int n = *n_deferred;
       for (int j = threadIdx.x; j < n; j += blockDim.x) {
-        const int ry = static_cast<int>(list[j] >> 16), x = static_cast<int>(list[j] & 0xffffu);
-        const int64_t y = y0 + ry;
-        // the same target as above (the same arithmetic on the same disparity); it won, being deferred
-        const int t = static_cast<int>(target_column(x, baseline, static_cast<float>(disp[own_at + ry * W + x]), W));
-        gather_at(y, x, t, is_fallback(y, x), target_neighbours(y, t));
+        const int ry = static_cast<int>(list[j] >> 16), x = static_cast<int>(list[j] & 0xffffu), i = ry * Wc + x;
+        // the same target as above (the same arithmetic on the same valid bit and disparity)
+        const float d = static_cast<float>(disp[own_at + i]);
+        const int t = valid[own_at + i] ? static_cast<int>(target_column(x, baseline, d, W)) : -1;
+        gather_at(ry, x, t, !bit(fallen, ry, x), t >= 0 ? target_neighbours(ry, t) : 0u);
       }
     }
     __syncthreads();  // the next band rewrites the masks, the lists and the scratch

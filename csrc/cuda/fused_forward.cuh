@@ -134,6 +134,39 @@ inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t 
   return fused_geometry(B, H, W, F, fused_band_rows(B, H, F, rows, sms, smem_of, per_sm));
 }
 
+// n / d for 0 <= n < 2^31 and 1 <= d < 2^31 as a multiply-high, an add and a shift (Granlund and Montgomery's
+// round-up method), where the compiler's 32-bit division by a runtime divisor is about 20 instructions: with s the
+// least integer where 2^s >= d and m = floor(2^32 (2^s - d) / d) + 1 (which fits 32 bits since 2^s - d < d), the
+// quotient is (hi32(n m) + n) >> s, and n < 2^31 keeps the sum within 32 bits.
+struct FusedDivider {
+  uint32_t m = 1u;
+  int s = 0;
+  PS_HD explicit FusedDivider(uint32_t d) {
+    while ((uint64_t{1} << s) < d) ++s;
+    m = static_cast<uint32_t>(((uint64_t{1} << 32) * ((uint64_t{1} << s) - d)) / d + 1u);
+  }
+  PS_HD uint32_t div(uint32_t n) const {
+#if defined(__CUDA_ARCH__)
+    const uint32_t hi = __umulhi(n, m);
+#else
+    const uint32_t hi = static_cast<uint32_t>((static_cast<uint64_t>(n) * m) >> 32);
+#endif
+    return (hi + n) >> s;
+  }
+};
+
+// p itself, as a value the device compiler cannot see through: a band's pointer (a kernel argument plus a 64-bit
+// offset) is then kept in registers and a pixel's address is one multiply-add of its 32-bit offset, where nvcc
+// otherwise re-derives it from the argument at each access (a 64-bit add and two LEAs, sm_90).
+template <typename T>
+PS_HD T* fused_opaque(T* p) {
+#if defined(__CUDA_ARCH__)
+  asm("" : "+l"(p));
+  __builtin_assume(__isGlobal(p));  // so that its accesses stay global ones (LDG / STG), not generic
+#endif
+  return p;
+}
+
 // Bits of mask word w that are columns of the image (the last word of a row may be partial).
 PS_HD uint32_t fused_column_bits(int64_t w, int64_t W) {
   const int64_t n = W - 32 * w;

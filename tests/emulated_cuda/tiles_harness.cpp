@@ -45,6 +45,17 @@ int64_t fused_rows(int64_t B, int64_t H, int64_t W, int64_t F, bool backward, in
   if (backward) return fused_backward_launch(B, H, W, f, rows, sms, per_sm).R;
   return fused_launch(B, H, W, f, rows, sms, per_sm).R;
 }
+// The FusedDivider quotients of n = 0 .. count - 1 and of n from 2^31 - count to 2^31 - 1 by d, as an int64 tensor.
+torch::Tensor fused_div(int64_t d, int64_t count) {
+  const FusedDivider by(static_cast<uint32_t>(d));
+  auto out = torch::empty({2 * count}, torch::kInt64);
+  auto* q = out.data_ptr<int64_t>();
+  for (int64_t i = 0; i < count; ++i) {
+    q[i] = by.div(static_cast<uint32_t>(i));
+    q[count + i] = by.div(static_cast<uint32_t>((int64_t{1} << 31) - count + i));
+  }
+  return out;
+}
 }  // namespace pseudostereo
 using namespace pseudostereo;
 
@@ -491,6 +502,7 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fwd_band", &fwd_band);
   m.def("fwd_fused", &fwd_fused);
   m.def("fused_rows", &fused_rows);
+  m.def("fused_div", &fused_div);
   m.def("bwd_fused", &bwd_fused);
   m.def("bwd_band", &bwd_band);
   m.def("splat", &splat);
