@@ -35,6 +35,7 @@
 #include <algorithm>
 #include <cstddef>
 #include <cstdint>
+#include <type_traits>
 
 #include "cuda/fill_band.cuh"
 #include "render_common.h"
@@ -307,7 +308,7 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
     const int Wc = static_cast<int>(W), nwords = static_cast<int>(words);
     for (int64_t y = l0 + warp; y < band.l1; y += warps) {
       const bool own = band.dist(y) == 0;
-      const disp_t* const drow = disp_b + y * W;
+      const disp_t* const drow = fused_opaque(disp_b + y * W);
       // the row's won bits (own rows): D_1's row, which step 2 writes after the splat
       uint32_t* const won = D.row(1, y - l0);
       for (int t = lane; t < Wc; t += 32) keys[t] = 0ull;
@@ -332,6 +333,7 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
       uint32_t* const landed = D.row(0, y - l0);
       uint16_t* const wrow = own ? nullptr : winner_row(y);
       const int64_t at = b * HW + y * W;  // row y of image b in a [B, 1, H, W] tensor
+      bool* const hrow = fused_opaque(hole + at);
       // every lane runs the same iterations (the ballots' full mask)
       for (int t0 = 0; t0 < Wc; t0 += 32 * kFusedForwardSplatBatch) {
         // the source column of each of the lane's targets, -1 for none (or t >= W)
@@ -359,43 +361,64 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
         for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
           const int t = t0 + 32 * i + lane;
           if (from[i] >= 0) atomicOr(won + (from[i] >> 5), 1u << (from[i] & 31));
-          if (t < Wc) hole[at + t] = from[i] < 0;
+          if (t < Wc) hrow[t] = from[i] < 0;
           if (from[i] < 0) from[i] = t < Wc && F > 0 ? t : -1;
           take[i] = from[i] >= 0;
         }
         // the winners' values, kFusedPlaneBatch image planes' loads (and, with the first ones, the disparities')
         // before any of their stores: a loop of one plane an iteration (C is known only at run time) issued a
-        // plane's loads after the previous plane's stores, so each plane waited for memory once more
+        // plane's loads after the previous plane's stores, so each plane waited for memory once more. For C == 3
+        // and C == 1 (np: std::integral_constant<int, C>) the planes' row pointers are kept in registers
+        // (fused_opaque), so that a load or store is one multiply-add of its 32-bit column; nvcc had re-derived each
+        // address from the kernel argument with 64-bit arithmetic. np 0: any C, kFusedPlaneBatch planes a round.
         disp_t dv[kFusedForwardSplatBatch];
         PS_UNROLL
         for (int i = 0; i < kFusedForwardSplatBatch; ++i) dv[i] = take[i] ? drow[from[i]] : disp_t(0);
-        for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
-          const img_t* const src = img_b + c0 * HW + y * W;  // row y of plane c0 of image b
-          img_t* const dst = out + (b * C + c0) * HW + y * W;
-          img_t v[kFusedPlaneBatch][kFusedForwardSplatBatch];
-          PS_UNROLL
-          for (int p = 0; p < kFusedPlaneBatch; ++p)
-            PS_UNROLL
-            for (int i = 0; i < kFusedForwardSplatBatch; ++i)
-              v[p][i] = c0 + p < C && take[i] ? src[p * HW + from[i]] : img_t(0);
+        auto values = [&](auto np) {
+          constexpr int NP = decltype(np)::value;
+          constexpr int NB = NP > 0 ? NP : kFusedPlaneBatch;  // the planes of a round
+          disp_t* const rrow = fused_opaque(rdisp + at);
           PS_UNROLL
           for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
             const int t = t0 + 32 * i + lane;
-            if (c0 == 0 && t < Wc) rdisp[at + t] = dv[i];
+            if (t < Wc) rrow[t] = dv[i];
           }
-          PS_UNROLL
-          for (int p = 0; p < kFusedPlaneBatch; ++p)
+          for (int64_t c0 = 0; c0 < C; c0 += NB) {
+            const img_t* src[NB];
+            img_t* dst[NB];
             PS_UNROLL
-            for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
-              const int t = t0 + 32 * i + lane;
-              if (c0 + p < C && t < Wc) dst[p * HW + t] = v[p][i];
+            for (int p = 0; p < NB; ++p) {
+              const int64_t c = c0 + p < C ? c0 + p : 0;  // (a plane beyond C is neither read nor written)
+              src[p] = fused_opaque(img_b + c * HW + y * W);  // row y of plane c of image b
+              dst[p] = fused_opaque(out + (b * C + c) * HW + y * W);
             }
-        }
+            img_t v[NB][kFusedForwardSplatBatch];
+            PS_UNROLL
+            for (int p = 0; p < NB; ++p)
+              PS_UNROLL
+              for (int i = 0; i < kFusedForwardSplatBatch; ++i)
+                v[p][i] = (NP > 0 || c0 + p < C) && take[i] ? src[p][from[i]] : img_t(0);
+            PS_UNROLL
+            for (int p = 0; p < NB; ++p)
+              PS_UNROLL
+              for (int i = 0; i < kFusedForwardSplatBatch; ++i) {
+                const int t = t0 + 32 * i + lane;
+                if ((NP > 0 || c0 + p < C) && t < Wc) dst[p][t] = v[p][i];
+              }
+          }
+        };
+        if (C == 3)
+          values(std::integral_constant<int, 3>{});
+        else if (C == 1)
+          values(std::integral_constant<int, 1>{});
+        else
+          values(std::integral_constant<int, 0>{});
       }
       if (own) {
         // valid: the source won its target (its key is the target's; keys are unique, so that is its won bit)
         __syncwarp();
-        for (int x = lane; x < Wc; x += 32) valid[at + x] = ((won[x >> 5] >> (x & 31)) & 1u) != 0u;
+        bool* const vrow = fused_opaque(valid + at);
+        for (int x = lane; x < Wc; x += 32) vrow[x] = ((won[x >> 5] >> (x & 31)) & 1u) != 0u;
       }
       __syncwarp();  // the warp's next row reuses its keys and won bits
     }
