@@ -11,8 +11,8 @@
 //      gathers the terms of its target's level-1 neighbours, up to one row out, and a level-k term sums the
 //      level-(k+1) terms around it, one row further out;
 //   3. the gather (gather_backward_term_pixel's sum) at every source pixel of the band's own rows; a source whose
-//      target has a level-1 neighbour (it also sums the terms around its target) is deferred to a list and done
-//      after a barrier.
+//      target has a level-1 neighbour (it also sums the terms around its target; the target is in the band's edge
+//      mask, computed after step 1) or that takes the fallback is deferred to a list and done after a barrier.
 // The levels used are exact: a term at most k rows out counts neighbours at most k + 1 rows out of levels up to
 // k + 1, and such a level needs landed pixels at most 2k rows out (pixels of a smaller level, nearer); a fallback
 // (level beyond F) at the band's own rows needs F rows. __syncthreads separates the steps and the passes.
@@ -33,13 +33,13 @@
 
 namespace pseudostereo {
 
-// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 122 registers a thread (ptxas -v, sm_90,
+// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 126 registers a thread (ptxas -v, sm_90,
 // float), no spills, since the term passes and the gather load kFusedPlaneBatch planes at once (2026-12-22, H200,
 // docs/benchmarks.md, "Fewer barriers a band"): against one plane at a time at 4 blocks (64 registers), 0.970 at
 // 8x3x256x512, 0.892 at 2x3x375x1242 and 0.654 at 16x3x1024x2048. The batched term passes alone at 3 blocks (80
 // registers) were 1.158 at 8x3x256x512, and at 4 blocks they spilled (1.04-1.07). Before the batches, 4 blocks had
 // taken the backward at 8x3x256x512 from 96.8 to 81.0 us against 3 on the H100 (2026-12-21). 112 registers until the
-// gather deferred its sources with target terms (2026-12-22).
+// gather deferred its sources with target terms (2026-12-22), 122 until its band pointers and batched loads.
 constexpr int kFusedBackwardBlocks = 2;
 
 // Geometry of one launch: R own rows per band; mask_rows = R + 4F the most rows of one band's masks, term_rows =

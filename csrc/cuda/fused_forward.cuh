@@ -59,9 +59,10 @@ constexpr uint16_t kFusedNoSource = 0xffffu;
 // the columns a lane handles at once: kFusedSplatBatch in the backward's landed masks and gather
 // (render_fused_backward_kernel); in the forward's splat (step 1), kFusedForwardKeyBatch for the disparities'
 // loads and the z-buffer atomics, kFusedForwardSplatBatch for reading the keys and the winners' values (128
-// registers at 2 blocks an SM: 8 and 16 take 122, no spills; 16 for both spilled 304 bytes). On the H200
-// (2026-12-22) 8 for both timed the same as 4: 41.4 against 41.2 us at 8x3x256x512; on the H100 (2026-12-22,
-// docs/benchmarks.md) 16 disparities at once against 8 were 0.987 at 8x3x256x512, 0.965 at 16x3x1024x2048.
+// registers at 2 blocks an SM: 8 and 16 took 122, 128 with the row pointers, no spills; 16 for both spilled 304
+// bytes). On the H200 (2026-12-22) 8 for both timed the same as 4: 41.4 against 41.2 us at 8x3x256x512; on the
+// H100 (2026-12-22, docs/benchmarks.md) 16 disparities at once against 8 were 0.987 at 8x3x256x512, 0.965 at
+// 16x3x1024x2048.
 constexpr int kFusedSplatBatch = 4;
 constexpr int kFusedForwardSplatBatch = 8;
 constexpr int kFusedForwardKeyBatch = 16;
