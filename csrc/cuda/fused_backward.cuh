@@ -340,12 +340,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         }
       }
     };
-    if (C == 3)
-      gather_main(std::integral_constant<int, 3>{});
-    else if (C == 1)
-      gather_main(std::integral_constant<int, 1>{});
-    else
-      gather_main(std::integral_constant<int, 0>{});
+    fused_with_planes(C, gather_main);
     if (F > 0) {
       __syncthreads();  // the deferred list is complete
       const int n = *n_deferred;

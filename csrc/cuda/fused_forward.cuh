@@ -169,6 +169,18 @@ PS_HD T* fused_opaque(T* p) {
   return p;
 }
 
+// f(std::integral_constant<int, NP>{}) with NP = C for the image planes the fused kernels specialise (3 and 1: their
+// planes' pointers then stay in registers), NP = 0 for any other C.
+template <typename F>
+PS_HD void fused_with_planes(int64_t C, const F& f) {
+  if (C == 3)
+    f(std::integral_constant<int, 3>{});
+  else if (C == 1)
+    f(std::integral_constant<int, 1>{});
+  else
+    f(std::integral_constant<int, 0>{});
+}
+
 // Bits of mask word w that are columns of the image (the last word of a row may be partial).
 PS_HD uint32_t fused_column_bits(int64_t w, int64_t W) {
   const int64_t n = W - 32 * w;
@@ -408,12 +420,7 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
               }
           }
         };
-        if (C == 3)
-          values(std::integral_constant<int, 3>{});
-        else if (C == 1)
-          values(std::integral_constant<int, 1>{});
-        else
-          values(std::integral_constant<int, 0>{});
+        fused_with_planes(C, values);
       }
       if (own) {
         // valid: the source won its target (its key is the target's; keys are unique, so that is its won bit)
