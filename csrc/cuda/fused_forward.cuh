@@ -144,6 +144,7 @@ struct FusedDivider {
   uint32_t m = 1u;
   int s = 0;
   PS_HD explicit FusedDivider(uint32_t d) {
+    if (d == 0u) return;  // (never used: no launch has an empty row; this only keeps the division defined)
     while ((uint64_t{1} << s) < d) ++s;
     m = static_cast<uint32_t>(((uint64_t{1} << 32) * ((uint64_t{1} << s) - d)) / d + 1u);
   }
