@@ -33,7 +33,7 @@
 
 namespace pseudostereo {
 
-// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 126 registers a thread (ptxas -v, sm_90,
+// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 128 registers a thread (ptxas -v, sm_90,
 // float), no spills, since the term passes and the gather load kFusedPlaneBatch planes at once (2026-12-22, H200,
 // docs/benchmarks.md, "Fewer barriers a band"): against one plane at a time at 4 blocks (64 registers), 0.970 at
 // 8x3x256x512, 0.892 at 2x3x375x1242 and 0.654 at 16x3x1024x2048. The batched term passes alone at 3 blocks (80
@@ -289,30 +289,26 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
           ok[u] = i < n_own && vband[i];
           dv[u] = i < n_own ? static_cast<float>(dband[i]) : 0.f;
         }
-        // each source's target (-1: none won) and whether it is deferred (then it writes nothing here)
-        int tu[kFusedSplatBatch];
+        // each source's own row, column and target (-1: none won), and whether it is done here (else it is
+        // deferred, or beyond the band)
+        int ryu[kFusedSplatBatch], xu[kFusedSplatBatch], tu[kFusedSplatBatch];
         bool here[kFusedSplatBatch];
         PS_UNROLL
         for (int u = 0; u < kFusedSplatBatch; ++u) {
           const int i = i0 + static_cast<int>(blockDim.x) * u;
+          ryu[u] = static_cast<int>(by_w.div(static_cast<uint32_t>(i)));
+          xu[u] = i - ryu[u] * Wc;
           here[u] = i < n_own;
-          tu[u] = -1;
-          if (!here[u]) continue;
-          const int ry = static_cast<int>(by_w.div(static_cast<uint32_t>(i))), x = i - ry * Wc;
-          tu[u] = ok[u] ? static_cast<int>(target_column(x, baseline, dv[u], W)) : -1;
-          if (F > 0 && ((tu[u] >= 0 && bit(edge, ry, tu[u])) || !bit(fallen, ry, x))) {
-            list[atomicAdd(n_deferred, 1)] = (static_cast<uint32_t>(ry) << 16) | static_cast<uint32_t>(x);
+          tu[u] = here[u] && ok[u] ? static_cast<int>(target_column(xu[u], baseline, dv[u], W)) : -1;
+          if (here[u] && F > 0 && ((tu[u] >= 0 && bit(edge, ryu[u], tu[u])) || !bit(fallen, ryu[u], xu[u]))) {
+            list[atomicAdd(n_deferred, 1)] = (static_cast<uint32_t>(ryu[u]) << 16) | static_cast<uint32_t>(xu[u]);
             here[u] = false;
           }
         }
         if constexpr (NP == 0) {
           PS_UNROLL
-          for (int u = 0; u < kFusedSplatBatch; ++u) {
-            if (!here[u]) continue;
-            const int i = i0 + static_cast<int>(blockDim.x) * u;
-            const int ry = static_cast<int>(by_w.div(static_cast<uint32_t>(i))), x = i - ry * Wc;
-            gather_at(ry, x, tu[u], false, 0u);
-          }
+          for (int u = 0; u < kFusedSplatBatch; ++u)
+            if (here[u]) gather_at(ryu[u], xu[u], tu[u], false, 0u);
         } else {
           // the targets' gradients of all the thread's sources loaded before any of their stores (a store may
           // alias a later load as far as the compiler knows, so one source at a time waited for memory once each)
@@ -320,9 +316,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
           disp_t vd[kFusedSplatBatch];
           PS_UNROLL
           for (int u = 0; u < kFusedSplatBatch; ++u) {
-            const int i = i0 + static_cast<int>(blockDim.x) * u;
-            const int ry = static_cast<int>(by_w.div(static_cast<uint32_t>(i)));
-            const int dst = ry * Wc + tu[u];
+            const int dst = ryu[u] * Wc + tu[u];
             const bool won = here[u] && tu[u] >= 0;
             PS_UNROLL
             for (int p = 0; p < NP; ++p)
