@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The device call prepared in the thirty-first session and not run (no device time was left): the kernels of
-# 8187def (v1: the fused backward's lean gather) and of f8fea9f (v2: v1 and the fused forward's row pointers),
+# 8187def (v1: the fused backward's lean gather) and of 6b1acae (v2: v1, the fused forward's row pointers of
+# f8fea9f and the review's refactor of the gather),
 # each against 6ece15d's (base): CUDA suite, A/B under fused, compute-sanitizer memcheck and racecheck under fused,
 # Nsight Compute on v2's fused kernels. Before it, build each commit's .so on the CPU machine:
-#   for c in 6ece15d:base 8187def:v1 f8fea9f:v2; do git worktree add -f /tmp/w_${c#*:} ${c%:*} &&
+#   for c in 6ece15d:base 8187def:v1 6b1acae:v2; do git worktree add -f /tmp/w_${c#*:} ${c%:*} &&
 #     (cd /tmp/w_${c#*:} && bash benchmarks/prebuild_device_ext.sh) && mkdir -p .device-prebuilt/${c#*:} &&
 #     cp /tmp/w_${c#*:}/.device-prebuilt/_C.abi3.so .device-prebuilt/${c#*:}/; done
 # and run it with carry [".device-prebuilt"]: OUT=... bash benchmarks/results/2026-12-22-untimed/call31.sh
