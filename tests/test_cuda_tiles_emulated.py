@@ -198,6 +198,25 @@ def test_emulated_fused_forward_matches_cpu_kernel(harness, case, rows):
     assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
 
 
+# Rows longer than the fused forward's splat keeps in registers (32 kFusedForwardKeyBatch = 512 columns: its
+# z-buffer's second round then loads the disparities again), and one of exactly that length.
+WIDE_FORWARD_CASES = [
+    ((1, 3, 12, 1100), "uniform", 1.0, 4, torch.float32),
+    ((2, 1, 9, 512), "nasty", -1.0, 2, torch.float32),
+    ((1, 2, 7, 777), "half", 0.5, 3, torch.float64),
+]
+
+
+@pytest.mark.parametrize("rows", [0, 3])
+@pytest.mark.parametrize("case", range(len(WIDE_FORWARD_CASES)))
+def test_emulated_fused_forward_wide_rows(harness, case, rows):
+    """The fused forward bitwise against the CPU kernel on rows of 512 columns and more (WIDE_FORWARD_CASES)."""
+    shape, kind, baseline, fill_iters, dtype = WIDE_FORWARD_CASES[case]
+    image, disp = random_render_inputs(*shape, seed=100 + case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
+
+
 @pytest.mark.parametrize("rows", [0, 1, 3, 8])
 @pytest.mark.parametrize("case", range(len(CASES)))
 def test_emulated_fused_backward_matches_cpu_kernel(harness, case, rows):
