@@ -76,29 +76,29 @@ def harness(tmp_path_factory):
 @pytest.mark.parametrize("setting", [None, "", "auto"])
 def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
     """The CUDA default, auto (launch.cuh's own function, compiled for the host): the forward picks fused for
-    fill_iters <= 8 at W <= 640 from 1024 to 8192 rows (B * H) and at W <= 1280 from 1500 to 3000 rows, else term
-    from kAutoTermRowsForward = 8192 rows and pixel below; the backward picks fused for fill_iters <= 8 at W <= 640
-    up to 8192 rows and at W <= 1280 up to 3000 rows, else term from kAutoTermRowsBackward = 1536 rows and pixel
-    below."""
+    fill_iters <= 8 at W <= 640 from 1024 to 8192 rows (B * H) and at W <= 2048 from 1500 to 4096 rows, else term
+    from kAutoTermRowsForward = 8192 rows and pixel below; the backward picks fused for fill_iters <= 8 at
+    W <= 2048, else term from kAutoTermRowsBackward = 1536 rows and pixel below."""
     if setting is None:
         monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL", raising=False)
     else:
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", setting)
     for rows, fwd in ((1, "pixel"), (750, "pixel"), (8191, "pixel"), (8192, "term"), (1 << 40, "term")):
-        for w, f in ((1281, 4), (2048, 8), (4096, 16), (1242, 9)):
+        for w, f in ((2049, 4), (4096, 8), (8192, 16), (1242, 9)):
             assert harness.fill_mode(rows, w, f, False) == fwd, (rows, w, f)
     for rows, w, f, fwd in ((1, 64, 4, "pixel"), (1023, 512, 4, "pixel"), (1024, 512, 4, "fused"),
                             (2048, 512, 4, "fused"), (4096, 512, 4, "fused"), (8192, 640, 8, "fused"),
                             (8192, 512, 0, "fused"), (8193, 512, 4, "term"), (4096, 512, 9, "pixel"),
                             (8192, 512, 16, "term"), (1499, 1242, 4, "pixel"), (1500, 1242, 4, "fused"),
-                            (3000, 1280, 8, "fused"), (3001, 1242, 4, "pixel"), (1500, 641, 0, "fused"),
-                            (1499, 641, 4, "pixel"), (1500, 1281, 4, "pixel"), (1 << 40, 64, 4, "term")):
+                            (3000, 1280, 8, "fused"), (4096, 2048, 4, "fused"), (4097, 1242, 4, "pixel"),
+                            (1500, 641, 0, "fused"), (1499, 641, 4, "pixel"), (1500, 2049, 4, "pixel"),
+                            (2048, 2048, 8, "fused"), (16384, 2048, 4, "term"), (1 << 40, 64, 4, "term")):
         assert harness.fill_mode(rows, w, f, False) == fwd, (rows, w, f)
     for rows, w, f, bwd in ((1, 512, 4, "fused"), (2048, 512, 4, "fused"), (8192, 640, 8, "fused"),
-                            (8192, 512, 0, "fused"), (8193, 512, 4, "term"), (1535, 641, 4, "fused"),
-                            (3000, 1280, 4, "fused"), (3001, 1280, 4, "term"), (1500, 1281, 4, "pixel"),
-                            (1535, 2048, 4, "pixel"), (1536, 2048, 4, "term"), (2048, 512, 9, "term"),
-                            (1024, 512, 16, "pixel"), (1 << 40, 512, 4, "term")):
+                            (8192, 512, 0, "fused"), (8193, 512, 4, "fused"), (1535, 641, 4, "fused"),
+                            (3001, 1280, 4, "fused"), (16384, 2048, 4, "fused"), (1, 2048, 8, "fused"),
+                            (1 << 40, 512, 4, "fused"), (1535, 2049, 4, "pixel"), (1536, 2049, 4, "term"),
+                            (2048, 512, 9, "term"), (1024, 512, 16, "pixel"), (1 << 40, 4096, 4, "term")):
         assert harness.fill_mode(rows, w, f, True) == bwd, (rows, w, f)
 
 

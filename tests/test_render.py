@@ -539,10 +539,9 @@ def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
 @pytest.mark.parametrize("setting", [None, "auto"])
 def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
     """auto, the default (csrc/cuda/launch.cuh): the forward runs the one fused launch for fill_iters <= 8 at
-    W <= 640 from 1024 to 8192 rows (B * H) and at W <= 1280 from 1500 to 3000 rows, else term's kernels from
-    8192 rows and pixel's below; the backward
-    runs the one fused launch for fill_iters <= 8 at W <= 640 up to 8192 rows and at W <= 1280 up to 3000 rows,
-    else term's kernels from 1536 rows and pixel's below."""
+    W <= 640 from 1024 to 8192 rows (B * H) and at W <= 2048 from 1500 to 4096 rows, else term's kernels from
+    8192 rows and pixel's below; the backward runs the one fused launch for fill_iters <= 8 at W <= 2048, else
+    term's kernels from 1536 rows and pixel's below."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     from torch.profiler import ProfilerActivity, profile
@@ -564,12 +563,15 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
                                                       ((4, 1024, 64), 4, "fused", "fused"),
                                                       ((8, 1024, 64), 4, "fused", "fused"),
                                                       ((8, 1024, 64), 16, "term", "term"),
-                                                      ((9, 1024, 64), 4, "term", "term"),
-                                                      ((8, 512, 1024), 4, "pixel", "term"),
+                                                      ((9, 1024, 64), 4, "term", "fused"),
+                                                      ((8, 512, 1024), 4, "fused", "fused"),
                                                       ((1, 1024, 1024), 4, "pixel", "fused"),
                                                       ((2, 1024, 1024), 4, "fused", "fused"),
-                                                      ((3, 1024, 1024), 4, "pixel", "term"),
-                                                      ((1, 64, 2048), 4, "pixel", "pixel"),
+                                                      ((3, 1024, 1024), 4, "fused", "fused"),
+                                                      ((5, 1024, 1024), 4, "pixel", "fused"),
+                                                      ((1, 64, 2048), 4, "pixel", "fused"),
+                                                      ((1, 64, 2049), 4, "pixel", "pixel"),
+                                                      ((1, 2048, 2049), 4, "pixel", "term"),
                                                       ((1, 256, 64), 16, "pixel", "pixel")):
         image, disp = random_render_inputs(b, 3, h, w, seed=b, device="cuda")
         out = kernel(image, disp, 1.0, fill_iters)

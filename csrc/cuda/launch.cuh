@@ -31,10 +31,10 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 // PSEUDOSTEREO_CUDA_FILL selects the hole-filling kernels; all compute the same bits (tests/test_render.py):
 //   auto (default, also when unset): per direction, the variant measured fastest for the batch's shape
 //          (cuda_fill_mode below): the forward fused for fill_iters <= kAutoFusedMaxFill at W <=
-//          kAutoFusedNarrowWidth from kAutoFusedForwardRows to kAutoFusedNarrowRows rows, else term where
+//          kAutoFusedNarrowWidth from kAutoFusedForwardRows to kAutoFusedNarrowRows rows and at W <=
+//          kAutoFusedWideWidth from kAutoFusedForwardWideRows to kAutoFusedWideRows rows, else term where
 //          B * H reaches kAutoTermRowsForward, pixel below; the backward fused for fill_iters <=
-//          kAutoFusedMaxFill on narrow images (W <= kAutoFusedNarrowWidth up to kAutoFusedNarrowRows rows,
-//          W <= kAutoFusedWideWidth up to kAutoFusedWideRows rows), else term where B * H reaches
+//          kAutoFusedMaxFill at W <= kAutoFusedBackwardWidth, else term where B * H reaches
 //          kAutoTermRowsBackward, pixel below;
 //   pixel: one launch per pass, one pixel per thread, early exits;
 //   bits:  all passes of a 16x64 tile in one block, on bit masks, touching only fillable holes
@@ -63,32 +63,29 @@ enum class FillMode { kGroup, kPixel, kTile, kBits, kTerm, kBand, kFused };
 // that pixel's passes visit.
 constexpr int64_t kAutoTermRowsForward = 8192;
 constexpr int64_t kAutoTermRowsBackward = 1536;
-// auto's range for the fused backward, from the H200 sweep of 2026-12-20 (docs/benchmarks.md, "fused on a GPU"):
-// at W = 512 it was the fastest backward from 256 to 8192 rows (0.42-0.61x pixel, 0.59-0.81x term), at W = 1242
-// at 750 and 1500 rows but not at 3000, at W = 2048 never (its bands' shared memory leaves few blocks per SM).
-// The bounds stay within what was measured. kAutoFusedMaxFill is at most the fused kernels' kFusedMaxFill
-// (render_backward_kernel.cu checks it); where a band does not fit in shared memory, an auto fused backward falls
-// back to cuda_fill_mode_unfused's choice.
+// auto's ranges for the fused kernels. kAutoFusedMaxFill is at most the fused kernels' kFusedMaxFill
+// (render_backward_kernel.cu checks it); where a band does not fit in shared memory, an auto fused launch falls back
+// to cuda_fill_mode_unfused's choice. History (docs/benchmarks.md): the fused backward was the fastest at W = 512
+// from 256 to 8192 rows on the H200 (2026-12-20), at W = 1242 up to 3000 rows on the H100 (2026-12-21), at
+// W = 2048 never until the gather of 8187def. The fused forward was the fastest at W = 512 from 1024 rows and at
+// W = 1242 at 1500 and 3000 rows (H200, 2026-12-22), not at 256 and 750 rows, and at W = 2048 never.
+// The ranges now come from the H100 sweep of 2026-12-22 on 6b1acae's kernels (docs/benchmarks.md, "auto's ranges
+// on the lean gather", sweep_fill.py's 12 shapes, 3 rounds):
+//  - backward: fused was the fastest at all 12, from 256 to 16384 rows and at W = 512, 1242 and 2048, at 0.25-0.57x
+//    pixel's time and 0.29-0.78x term's (16x3x1024x2048: 1.44 against term's 1.85 ms; 2x3x1024x2048: 209.8
+//    against 373.3 us). A band's work does not depend on the batch, so no row bound: only W, to 2048.
+//  - forward: fused was the fastest at W = 512 from 1024 to 8192 rows (8x3x256x512: 38.1 against pixel's 65.5 us),
+//    not at 256 (25.4 against 23.3); at W = 1242 at 1500 and 3000 rows (77.2 against 96.2 us; 143.3 against 175.6),
+//    not at 750 (58.4 against 54.5); at W = 2048 at 2048 and 4096 rows (157.9 against 182.3 us; 312.3 against
+//    term's 316.0), not at 16384 (1.12 ms against term's 0.96). The wide range joins the W = 1242 and W = 2048 ones.
 constexpr int kAutoFusedMaxFill = 8;
+constexpr int64_t kAutoFusedBackwardWidth = 2048;
 constexpr int64_t kAutoFusedNarrowWidth = 640;
 constexpr int64_t kAutoFusedNarrowRows = 8192;
-constexpr int64_t kAutoFusedWideWidth = 1280;
-// kAutoFusedWideRows was 1536 until the H100 runs of 2026-12-21: with its bands from fused_band_rows the fused
-// backward took 243.7-244.8 us at 8x3x375x1242 (3000 rows) against term's 335.2-337.3 (docs/benchmarks.md, "Band
-// heights from the blocks that fit").
-constexpr int64_t kAutoFusedWideRows = 3000;
-// auto's range for the fused forward. From the H100 runs of 2026-12-21 (docs/benchmarks.md, "Band heights from the
-// blocks that fit"), with its bands from fused_band_rows, it was the fastest forward at W = 512 from 4096 rows
-// (16x3x256x512: 96.8-98.0 us against pixel's 119.3 and term's 115.4; 32x3x256x512: 177.4-178.6 us against
-// term's 187.2) and neither at W = 1242 nor at 2048. Since its passes load a batch of planes before their stores
-// (2026-12-22, H200, "The fused forward's passes, a batch of planes at once") it is also the fastest at W = 512
-// from 1536 rows (6x3x256x512: 49.6 us against pixel's 55.8; 8x3x256x512: 58.9 against 64.5), not at 1024 rows
-// (46.3 against 43.5). Held to 2 blocks an SM, with each level listed during the pass before (2026-12-22, H200,
-// "Fewer barriers a band"), it was the fastest forward at W = 512 from 1024 rows (4x3x256x512: 32.3 us against
-// pixel's 42.7) but not at 256 (27.2 against 22.9), and at W = 1242 at 1500 and 3000 rows (83.6 against 91.9 and
-// 159.8 against 168.5) but not at 750 (63.9 against 53.7); at W = 2048 never.
 constexpr int64_t kAutoFusedForwardRows = 1024;
+constexpr int64_t kAutoFusedWideWidth = 2048;
 constexpr int64_t kAutoFusedForwardWideRows = 1500;
+constexpr int64_t kAutoFusedWideRows = 4096;
 
 // auto's choice among the per-pass variants: also what an auto fused forward or backward falls back to where its
 // band does not fit in a block's shared memory (GPUs with less of it than an H100's).
@@ -104,10 +101,7 @@ inline bool cuda_fill_is_auto() { return cuda_fill_is_auto(std::getenv("PSEUDOST
 inline FillMode cuda_fill_mode(int64_t rows, int64_t W, int F, bool backward) {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
   if (cuda_fill_is_auto(v)) {
-    if (backward && F <= kAutoFusedMaxFill &&
-        ((W <= kAutoFusedNarrowWidth && rows <= kAutoFusedNarrowRows) ||
-         (W <= kAutoFusedWideWidth && rows <= kAutoFusedWideRows)))
-      return FillMode::kFused;
+    if (backward && F <= kAutoFusedMaxFill && W <= kAutoFusedBackwardWidth) return FillMode::kFused;
     if (!backward && F <= kAutoFusedMaxFill &&
         ((W <= kAutoFusedNarrowWidth && rows >= kAutoFusedForwardRows && rows <= kAutoFusedNarrowRows) ||
          (W <= kAutoFusedWideWidth && rows >= kAutoFusedForwardWideRows && rows <= kAutoFusedWideRows)))
