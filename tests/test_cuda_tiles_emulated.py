@@ -248,9 +248,29 @@ FUSED_ROWS = [
 
 @pytest.mark.parametrize("B, H, W, backward, by_registers, rows", FUSED_ROWS)
 def test_emulated_fused_band_rows_fill_whole_waves(harness, B, H, W, backward, by_registers, rows):
-    """fused_band_rows (fused_forward.cuh) picks the band height with the least waves x (R + 2F) for the blocks
-    that fit at once, so a launch does not pay a whole wave for a few bands beyond the resident blocks."""
+    """fused_band_rows (fused_forward.cuh) picks the band height with the least waves x max(R + 2F, 8 warps) for
+    the blocks that fit at once, so a launch does not pay a whole wave for a few bands beyond the resident blocks."""
     assert harness.fused_rows(B, H, W, 4, backward, 0, 132, by_registers) == rows
+
+
+# fill_iters 0 to 2 (B, H, W, fill_iters, backward, blocks an SM by registers, own rows), measured on the H100 on
+# 2026-12-22 (docs/benchmarks.md, "Bands of at least a warp's rows"): without the floor of 8 warps' rows every R
+# tied at fill_iters 0 and bands of 1 row took 57.9 us forward at 8x3x256x512, 16.4 us with 8 rows.
+FUSED_ROWS_FEW_PASSES = [
+    (8, 256, 512, 0, False, 2, 8),
+    (8, 256, 512, 0, True, 2, 8),
+    (32, 256, 512, 0, False, 2, 8),  # 1024 bands of 8 rows in 4 waves tie 512 of 16 in 2
+    (1, 256, 512, 0, False, 2, 1),  # 256 bands of 1 row fit in one wave (8.0 us, the fastest measured)
+    (8, 256, 512, 1, False, 2, 8),
+    (8, 256, 512, 2, True, 2, 8),
+]
+
+
+@pytest.mark.parametrize("B, H, W, fill_iters, backward, by_registers, rows", FUSED_ROWS_FEW_PASSES)
+def test_emulated_fused_band_rows_at_least_a_warp_a_row(harness, B, H, W, fill_iters, backward, by_registers,
+                                                          rows):
+    """With few passes the halo is short, and a band of fewer rows than the block's 8 warps costs what 8 rows do."""
+    assert harness.fused_rows(B, H, W, fill_iters, backward, 0, 132, by_registers) == rows
 
 
 @pytest.mark.parametrize("d", [1, 2, 3, 7, 31, 32, 33, 96, 100, 375, 511, 512, 513, 1242, 2047, 2048, 65535])

@@ -85,13 +85,17 @@ constexpr int64_t kFusedMaxBandRows = 16;
 
 // The own rows R of a fused launch's bands (fused_launch, fused_backward_launch): `rows` when > 0
 // (PSEUDOSTEREO_CUDA_BAND_ROWS), else the R from 1 to kFusedMaxBandRows (and at most H) with the least modelled
-// time waves(R) x (R + 2F). A block works on its band's R own rows and 2F halo rows (the forward redoes their
-// splat, the backward their terms), and the blocks that fit on the GPU at once, sms x per_sm(smem_of(R)) (the
+// time waves(R) x max(R + 2F, warps). A block works on its band's R own rows and 2F halo rows (the forward redoes
+// their splat, the backward their terms), and the blocks that fit on the GPU at once, sms x per_sm(smem_of(R)) (the
 // kernel's registers and the band's shared memory set per_sm), run the bands in waves of about one band's time
 // each. A launch a little over a whole number of waves pays a whole wave more: on the H200 (2026-12-21,
 // docs/benchmarks.md) the fused backward at 8x3x256x512 took 118 us with 512 bands of 4 rows for 396 resident
-// blocks, against 71 us at 6x3x256x512 (384 bands). Ties go to the smaller R (more bands for an SM to overlap);
-// an R whose band does not fit (per_sm 0) is skipped, and when none fits the result is 1.
+// blocks, against 71 us at 6x3x256x512 (384 bands). A band of fewer rows than the block's warps (its splat and
+// masks run a warp a row) takes about as long as one of `warps` rows: with fill_iters 0 the model without that
+// floor tied every R and took bands of 1 row, 57.9 us forward and 23.3 us backward at 8x3x256x512 on the H100
+// against 16.4 and 16.4 us with bands of 8 rows (2026-12-22, docs/benchmarks.md, "Bands of at least a warp's
+// rows"). Ties go to the smaller R (more bands for an SM to overlap); an R whose band does not fit (per_sm 0) is
+// skipped, and when none fits the result is 1.
 template <typename SmemOf, typename PerSm>
 inline int64_t fused_band_rows(int64_t B, int64_t H, int F, int64_t rows, int64_t sms, SmemOf smem_of,
                                PerSm per_sm) {
@@ -101,7 +105,7 @@ inline int64_t fused_band_rows(int64_t B, int64_t H, int F, int64_t rows, int64_
     const int64_t slots = sms * static_cast<int64_t>(per_sm(smem_of(R)));
     if (slots <= 0) continue;
     const int64_t bands = B * ((H + R - 1) / R);
-    const int64_t cost = (bands + slots - 1) / slots * (R + 2 * F);
+    const int64_t cost = (bands + slots - 1) / slots * std::max<int64_t>(R + 2 * F, kFusedThreads / 32);
     if (best_cost < 0 || cost < best_cost) best = R, best_cost = cost;
   }
   return best;
