@@ -198,8 +198,8 @@ def test_emulated_fused_forward_matches_cpu_kernel(harness, case, rows):
     assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
 
 
-# Rows longer than the fused forward's splat keeps in registers (32 kFusedForwardKeyBatch = 512 columns: its
-# z-buffer's second round then loads the disparities again), and one of exactly that length.
+# Rows longer than one batch of the fused forward's splat (32 lanes x kFusedForwardKeyBatch = 512 columns of
+# disparity loads and z-buffer atomics; a longer row takes several batches), and one of exactly that length.
 WIDE_FORWARD_CASES = [
     ((1, 3, 12, 1100), "uniform", 1.0, 4, torch.float32),
     ((2, 1, 9, 512), "nasty", -1.0, 2, torch.float32),

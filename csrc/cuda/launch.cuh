@@ -69,8 +69,8 @@ constexpr int64_t kAutoTermRowsBackward = 1536;
 // from 256 to 8192 rows on the H200 (2026-12-20), at W = 1242 up to 3000 rows on the H100 (2026-12-21), at
 // W = 2048 never until the gather of 8187def. The fused forward was the fastest at W = 512 from 1024 rows and at
 // W = 1242 at 1500 and 3000 rows (H200, 2026-12-22), not at 256 and 750 rows, and at W = 2048 never.
-// The ranges now come from the H100 sweep of 2026-12-22 on 6b1acae's kernels (docs/benchmarks.md, "auto's ranges
-// on the lean gather", sweep_fill.py's 12 shapes, 3 rounds):
+// The ranges now come from the H100 sweep of 2026-12-22 on 6b1acae's kernels (docs/benchmarks.md, "The lean gather
+// on the H100, and auto's ranges from it", sweep_fill.py's 12 shapes, 3 rounds):
 //  - backward: fused was the fastest at all 12, from 256 to 16384 rows and at W = 512, 1242 and 2048, at 0.25-0.57x
 //    pixel's time and 0.29-0.78x term's (16x3x1024x2048: 1.44 against term's 1.85 ms; 2x3x1024x2048: 209.8
 //    against 373.3 us). A band's work does not depend on the batch, so no row bound: only W, to 2048.
