@@ -12,7 +12,7 @@
 //      level-(k+1) terms around it, one row further out;
 //   3. the gather (gather_backward_term_pixel's sum) at every source pixel of the band's own rows; a source whose
 //      target has a level-1 neighbour (it also sums the terms around its target; the target is in the band's edge
-//      mask, computed after step 1) or that takes the fallback is deferred to a list and done after a barrier.
+//      mask, computed after step 1) is deferred to a list and done after a barrier.
 // The levels used are exact: a term at most k rows out counts neighbours at most k + 1 rows out of levels up to
 // k + 1, and such a level needs landed pixels at most 2k rows out (pixels of a smaller level, nearer); a fallback
 // (level beyond F) at the band's own rows needs F rows. __syncthreads separates the steps and the passes.
@@ -218,12 +218,16 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       }
     }
     // 3. the gather at the band's own source pixels. Most sources only copy their target's gradient (or are not
-    // valid and get 0): a source whose target is in the edge mask (it also sums the terms of its target's level-1
-    // neighbours; about 1.5 % of the sources at 8x3x256x512) or that is a fallback pixel (a hole beyond F levels)
-    // is deferred to a list (in the pass lists' buffer, free after the passes) and done after a barrier, a thread
-    // each, so that the other lanes of its warp do not wait for it (inline, nearly every warp had such a lane and
-    // ran it; it was most of the gather's instructions). Pixels are addressed by 32-bit offsets within the band,
-    // i = ry W + x (R W < 2^31), from the band's first pixel; a deferred entry is (ry << 16) | x, ry = y - y0.
+    // valid and get 0), and a fallback pixel (a hole beyond F levels) adds its own: a source whose target is in the
+    // edge mask (it also sums the terms of its target's level-1 neighbours; about 1.5 % of the sources at
+    // 8x3x256x512) is deferred to a list (in the pass lists' buffer, free after the passes) and done after a
+    // barrier, a thread each, so that the other lanes of its warp do not wait for it (inline, nearly every warp had
+    // such a lane and ran it; it was most of the gather's instructions). The fallback pixels (about 8 % of the
+    // sources there at fill_iters 4) were deferred too until 2026-12-22; done in the main loop, with their loads
+    // batched with the targets', the backward took 0.887 of the time at 8x3x256x512 and 0.836 at 16x3x1024x2048 on
+    // the H100 (docs/benchmarks.md, "Fallback sources in the gather's main loop"). Pixels are addressed by 32-bit
+    // offsets within the band, i = ry W + x (R W < 2^31), from the band's first pixel; a deferred entry is
+    // (ry << 16) | x, ry = y - y0.
     const int64_t own_at = b * HW + y0 * W;      // the band's first pixel in a [B, 1, H, W] tensor
     const int64_t img_at = b * C * HW + y0 * W;  // and in plane 0 of a [B, C, H, W] tensor
     const uint32_t* const fallen = D.row(F, y0 - l0);  // D_F of the own rows (F > 0): its zeros take the fallback
@@ -292,7 +296,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         // each source's own row, column and target (-1: none won), and whether it is done here (else it is
         // deferred, or beyond the band)
         int ryu[kFusedSplatBatch], xu[kFusedSplatBatch], tu[kFusedSplatBatch];
-        bool here[kFusedSplatBatch];
+        bool here[kFusedSplatBatch], fb[kFusedSplatBatch];  // fb: a fallback pixel (a hole beyond F levels)
         PS_UNROLL
         for (int u = 0; u < kFusedSplatBatch; ++u) {
           const int i = i0 + static_cast<int>(blockDim.x) * u;
@@ -300,7 +304,8 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
           xu[u] = i - ryu[u] * Wc;
           here[u] = i < n_own;
           tu[u] = here[u] && ok[u] ? static_cast<int>(target_column(xu[u], baseline, dv[u], W)) : -1;
-          if (here[u] && F > 0 && ((tu[u] >= 0 && bit(edge, ryu[u], tu[u])) || !bit(fallen, ryu[u], xu[u]))) {
+          fb[u] = here[u] && F > 0 && !bit(fallen, ryu[u], xu[u]);
+          if (here[u] && F > 0 && tu[u] >= 0 && bit(edge, ryu[u], tu[u])) {
             list[atomicAdd(n_deferred, 1)] = (static_cast<uint32_t>(ryu[u]) << 16) | static_cast<uint32_t>(xu[u]);
             here[u] = false;
           }
@@ -308,28 +313,39 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
         if constexpr (NP == 0) {
           PS_UNROLL
           for (int u = 0; u < kFusedSplatBatch; ++u)
-            if (here[u]) gather_at(ryu[u], xu[u], tu[u], false, 0u);
+            if (here[u]) gather_at(ryu[u], xu[u], tu[u], fb[u], 0u);
         } else {
-          // the targets' gradients of all the thread's sources loaded before any of their stores (a store may
-          // alias a later load as far as the compiler knows, so one source at a time waited for memory once each)
-          img_t v[kFusedSplatBatch][NPtr];
-          disp_t vd[kFusedSplatBatch];
+          // the targets' gradients of all the thread's sources, and a fallback source's own, loaded before any of
+          // their stores (a store may alias a later load as far as the compiler knows, so one source at a time
+          // waited for memory once each)
+          img_t v[kFusedSplatBatch][NPtr], vp[kFusedSplatBatch][NPtr];
+          disp_t vd[kFusedSplatBatch], vpd[kFusedSplatBatch];
           PS_UNROLL
           for (int u = 0; u < kFusedSplatBatch; ++u) {
+            const int i = i0 + static_cast<int>(blockDim.x) * u;
             const int dst = ryu[u] * Wc + tu[u];
-            const bool won = here[u] && tu[u] >= 0;
+            const bool won = here[u] && tu[u] >= 0, own = here[u] && fb[u];
             PS_UNROLL
-            for (int p = 0; p < NP; ++p)
-              v[u][p] = won ? static_cast<img_t>(static_cast<img_acc>(gband[p][dst])) : img_t(0);
-            vd[u] = won ? static_cast<disp_t>(static_cast<disp_acc>(gdband[dst])) : disp_t(0);
+            for (int p = 0; p < NP; ++p) {
+              v[u][p] = won ? gband[p][dst] : img_t(0);
+              vp[u][p] = own ? gband[p][i] : img_t(0);
+            }
+            vd[u] = won ? gdband[dst] : disp_t(0);
+            vpd[u] = own ? gdband[i] : disp_t(0);
           }
+          // gather_sum's arithmetic without a target term: the target's gradient (0 when none won), plus the own
+          // one at a fallback source, in the accumulation type
           PS_UNROLL
           for (int u = 0; u < kFusedSplatBatch; ++u) {
             if (!here[u]) continue;
             const int i = i0 + static_cast<int>(blockDim.x) * u;
+            const bool won = tu[u] >= 0;
             PS_UNROLL
-            for (int p = 0; p < NP; ++p) oband[p][i] = v[u][p];
-            odband[i] = vd[u];
+            for (int p = 0; p < NP; ++p)
+              oband[p][i] = static_cast<img_t>(gather_sum(won, static_cast<img_acc>(v[u][p]), false, img_acc(0), fb[u],
+                                                          static_cast<img_acc>(vp[u][p])));
+            odband[i] = static_cast<disp_t>(gather_sum(won, static_cast<disp_acc>(vd[u]), false, disp_acc(0), fb[u],
+                                                       static_cast<disp_acc>(vpd[u])));
           }
         }
       }
