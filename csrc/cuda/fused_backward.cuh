@@ -134,11 +134,34 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
     int* const n_deferred = counts + kFusedMaxFill + 1;
     if (threadIdx.x <= kFusedMaxFill + 1) counts[threadIdx.x] = 0;
     if (F > 0) {
-      // 1. the landed mask, a warp per row (a lane's loads in batches of kFusedSplatBatch, as in the forward's
-      // splat), then D_1..D_F
+      // 1. the landed mask, a warp per row, then D_1..D_F. Where the hole mask's rows are 16-byte aligned (W a
+      // multiple of 16 and an aligned tensor), a lane loads 16 columns' bytes at once (one 16-byte load; a warp
+      // takes 512 columns) and the two lanes of a 32-column word join their halves with a shuffle; else a lane's
+      // loads go one byte a column in batches of kFusedSplatBatch, as in the forward's splat. The byte loads
+      // were 14 % of the backward's stall samples at 8x3x256x512 (H100, 2026-12-22, docs/benchmarks.md).
+      const bool wide_rows = Wc % 16 == 0 && reinterpret_cast<uintptr_t>(hole) % 16 == 0;
       for (int64_t y = l0 + warp; y < band.l1; y += warps) {
         const bool* const hrow = hole + b * HW + y * W;
         uint32_t* const landed = D.row(0, y - l0);
+        if (wide_rows) {
+          for (int t0 = 0; t0 < Wc; t0 += 512) {  // the same iterations in every lane
+            const int t = t0 + 16 * lane;
+            uint32_t half = 0u;  // bit j: column t + j landed (0 beyond W)
+            if (t < Wc) {
+              const uint4 q = *reinterpret_cast<const uint4*>(hrow + t);
+              const uint32_t v[4] = {q.x, q.y, q.z, q.w};
+              PS_UNROLL
+              for (int j = 0; j < 4; ++j) {
+                // bytes 0/1 at bits 0, 8, 16, 24 to bits 0..3: the holes of columns t + 4j .. t + 4j + 3
+                const uint32_t h = (v[j] & 1u) | ((v[j] >> 7) & 2u) | ((v[j] >> 14) & 4u) | ((v[j] >> 21) & 8u);
+                half |= (~h & 0xfu) << (4 * j);
+              }
+            }
+            const uint32_t upper = static_cast<uint32_t>(__shfl_sync(0xffffffffu, static_cast<int>(half), lane | 1));
+            if ((lane & 1) == 0 && t < Wc) landed[t >> 5] = half | (upper << 16);
+          }
+          continue;
+        }
         for (int t0 = 0; t0 < Wc; t0 += 32 * kFusedSplatBatch) {  // the same iterations in every lane
           bool is_hole[kFusedSplatBatch];
           PS_UNROLL
