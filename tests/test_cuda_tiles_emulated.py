@@ -246,13 +246,6 @@ FUSED_ROWS = [
 ]
 
 
-@pytest.mark.parametrize("B, H, W, backward, by_registers, rows", FUSED_ROWS)
-def test_emulated_fused_band_rows_fill_whole_waves(harness, B, H, W, backward, by_registers, rows):
-    """fused_band_rows (fused_forward.cuh) picks the band height with the least waves x max(R + 2F, 8 warps) for
-    the blocks that fit at once, so a launch does not pay a whole wave for a few bands beyond the resident blocks."""
-    assert harness.fused_rows(B, H, W, 4, backward, 0, 132, by_registers) == rows
-
-
 # fill_iters 0 to 2 (B, H, W, fill_iters, backward, blocks an SM by registers, own rows), measured on the H100 on
 # 2026-12-22 (docs/benchmarks.md, "Bands of at least a warp's rows"): without the floor of 8 warps' rows every R
 # tied at fill_iters 0 and bands of 1 row took 57.9 us forward at 8x3x256x512, 16.4 us with 8 rows.
@@ -266,10 +259,13 @@ FUSED_ROWS_FEW_PASSES = [
 ]
 
 
-@pytest.mark.parametrize("B, H, W, fill_iters, backward, by_registers, rows", FUSED_ROWS_FEW_PASSES)
-def test_emulated_fused_band_rows_at_least_a_warp_a_row(harness, B, H, W, fill_iters, backward, by_registers,
-                                                          rows):
-    """With few passes the halo is short, and a band of fewer rows than the block's 8 warps costs what 8 rows do."""
+@pytest.mark.parametrize("B, H, W, fill_iters, backward, by_registers, rows",
+                         [(B, H, W, 4, bwd, regs, rows) for B, H, W, bwd, regs, rows in FUSED_ROWS]
+                         + FUSED_ROWS_FEW_PASSES)
+def test_emulated_fused_band_rows_fill_whole_waves(harness, B, H, W, fill_iters, backward, by_registers, rows):
+    """fused_band_rows (fused_forward.cuh) picks the band height with the least waves x max(R + 2F, 8 warps) for
+    the blocks that fit at once, so a launch does not pay a whole wave for a few bands beyond the resident blocks,
+    and a band of fewer rows than the block's 8 warps costs what 8 rows do (with few passes the halo is short)."""
     assert harness.fused_rows(B, H, W, fill_iters, backward, 0, 132, by_registers) == rows
 
 

@@ -33,7 +33,7 @@
 
 namespace pseudostereo {
 
-// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 128 registers a thread (ptxas -v, sm_90,
+// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 127 registers a thread (ptxas -v, sm_90,
 // float), no spills, since the term passes and the gather load kFusedPlaneBatch planes at once (2026-12-22, H200,
 // docs/benchmarks.md, "Fewer barriers a band"): against one plane at a time at 4 blocks (64 registers), 0.970 at
 // 8x3x256x512, 0.892 at 2x3x375x1242 and 0.654 at 16x3x1024x2048. The batched term passes alone at 3 blocks (80
