@@ -227,6 +227,23 @@ def test_emulated_fused_backward_matches_cpu_kernel(harness, case, rows):
     assert_backward_bitwise(harness.bwd_fused(*args, rows), gref)
 
 
+# The fused backward's landed mask from 16-column slots (W a multiple of 16): rows whose last slot lies beyond W
+# (W / 16 odd), bands of more slots than one step of the block's batches, and rows of exactly 512 columns.
+WIDE_BACKWARD_CASES = [
+    ((2, 3, 20, 80), "nasty", 1.0, 4, torch.float32),
+    ((1, 3, 12, 1104), "uniform", -1.0, 8, torch.float32),
+    ((2, 1, 9, 512), "planar", 0.5, 2, torch.float16),
+]
+
+
+@pytest.mark.parametrize("rows", [0, 1, 3])
+@pytest.mark.parametrize("case", range(len(WIDE_BACKWARD_CASES)))
+def test_emulated_fused_backward_wide_rows(harness, case, rows):
+    """The fused backward bitwise against the CPU kernel's backward on rows of 16-column slots (WIDE_BACKWARD_CASES)."""
+    args, gref = backward_case(len(CASES) + 1 + case, WIDE_BACKWARD_CASES[case])
+    assert_backward_bitwise(harness.bwd_fused(*args, rows), gref)
+
+
 # fused_band_rows on an H200's 132 SMs, fill_iters 4: (B, H, W, backward, blocks an SM by registers, own rows).
 FUSED_ROWS = [
     # 3 blocks (80 registers): 342 bands of 6 rows fit the 396 resident blocks, 512 of 4 rows (the old rule's

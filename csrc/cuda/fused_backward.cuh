@@ -41,6 +41,8 @@ namespace pseudostereo {
 // taken the backward at 8x3x256x512 from 96.8 to 81.0 us against 3 on the H100 (2026-12-21). 112 registers until the
 // gather deferred its sources with target terms (2026-12-22), 122 until its band pointers and batched loads.
 constexpr int kFusedBackwardBlocks = 2;
+// the 16-column slots of the hole mask a lane loads at once in the backward's landed mask (step 1)
+constexpr int kFusedMaskBatch = 4;
 
 // Geometry of one launch: R own rows per band; mask_rows = R + 4F the most rows of one band's masks, term_rows =
 // R + 2F the rows whose terms a band keeps (term row y at y - y0 + F), words = ceil(W / 32). Shared memory: the
@@ -134,34 +136,50 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
     int* const n_deferred = counts + kFusedMaxFill + 1;
     if (threadIdx.x <= kFusedMaxFill + 1) counts[threadIdx.x] = 0;
     if (F > 0) {
-      // 1. the landed mask, a warp per row, then D_1..D_F. Where the hole mask's rows are 16-byte aligned (W a
-      // multiple of 16 and an aligned tensor), a lane loads 16 columns' bytes at once (one 16-byte load; a warp
-      // takes 512 columns) and the two lanes of a 32-column word join their halves with a shuffle; else a lane's
-      // loads go one byte a column in batches of kFusedSplatBatch, as in the forward's splat. The byte loads
-      // were 14 % of the backward's stall samples at 8x3x256x512 (H100, 2026-12-22, docs/benchmarks.md).
+      // 1. the landed mask, then D_1..D_F. Where the hole mask's rows are 16-byte aligned (W a multiple of 16 and
+      // an aligned tensor), the block goes over the band's 16-column slots, two a mask word (slot s of a row holds
+      // columns 16 s .. 16 s + 15; a row's last slot may lie beyond W): a lane loads a slot's bytes at once (one
+      // 16-byte load), kFusedMaskBatch slots before any of their stores, and the two lanes of a word join their
+      // halves with a shuffle. Else a warp takes a row, its lanes' loads one byte a column in batches of
+      // kFusedSplatBatch, as in the forward's splat. The byte loads were 14 % of the backward's stall samples at
+      // 8x3x256x512 (H100, 2026-12-22, docs/benchmarks.md); the 16-byte loads a warp a row still waited for
+      // memory once a row (3 rows a warp there).
       const bool wide_rows = Wc % 16 == 0 && reinterpret_cast<uintptr_t>(hole) % 16 == 0;
-      for (int64_t y = l0 + warp; y < band.l1; y += warps) {
+      if (wide_rows) {
+        const int slots = 2 * nw, n_slots = static_cast<int>(D.n_rows) * slots;
+        const FusedDivider by_slots(static_cast<uint32_t>(slots));
+        const bool* const hband = hole + b * HW + l0 * W;  // the mask rows' first pixel
+        // (the same iterations in every lane; slots is even, so the lanes of a pair are on one row)
+        for (int i0 = 0; i0 < n_slots; i0 += static_cast<int>(blockDim.x) * kFusedMaskBatch) {
+          uint4 q[kFusedMaskBatch];
+          int at[kFusedMaskBatch];  // the slot's word in D_0 (row r, word s / 2), -1 for none
+          PS_UNROLL
+          for (int u = 0; u < kFusedMaskBatch; ++u) {
+            const int i = i0 + static_cast<int>(threadIdx.x) + static_cast<int>(blockDim.x) * u;
+            const int r = static_cast<int>(by_slots.div(static_cast<uint32_t>(i))), sl = i - r * slots;
+            const bool in = i < n_slots && 16 * sl < Wc;
+            at[u] = in ? r * nw + (sl >> 1) : -1;
+            q[u] = in ? *reinterpret_cast<const uint4*>(hband + r * Wc + 16 * sl) : uint4{0u, 0u, 0u, 0u};
+          }
+          PS_UNROLL
+          for (int u = 0; u < kFusedMaskBatch; ++u) {
+            const uint32_t v[4] = {q[u].x, q[u].y, q[u].z, q[u].w};
+            uint32_t half = 0u;  // bit j: column 16 s + j landed (0 beyond W)
+            PS_UNROLL
+            for (int j = 0; j < 4; ++j) {
+              // bytes 0/1 at bits 0, 8, 16, 24 to bits 0..3: the holes of columns 16 s + 4j .. 16 s + 4j + 3
+              const uint32_t h = (v[j] & 1u) | ((v[j] >> 7) & 2u) | ((v[j] >> 14) & 4u) | ((v[j] >> 21) & 8u);
+              half |= (~h & 0xfu) << (4 * j);
+            }
+            if (at[u] < 0) half = 0u;
+            const uint32_t upper = static_cast<uint32_t>(__shfl_sync(0xffffffffu, static_cast<int>(half), lane | 1));
+            if ((lane & 1) == 0 && at[u] >= 0) D.row(0, 0)[at[u]] = half | (upper << 16);
+          }
+        }
+      }
+      for (int64_t y = l0 + warp; !wide_rows && y < band.l1; y += warps) {
         const bool* const hrow = hole + b * HW + y * W;
         uint32_t* const landed = D.row(0, y - l0);
-        if (wide_rows) {
-          for (int t0 = 0; t0 < Wc; t0 += 512) {  // the same iterations in every lane
-            const int t = t0 + 16 * lane;
-            uint32_t half = 0u;  // bit j: column t + j landed (0 beyond W)
-            if (t < Wc) {
-              const uint4 q = *reinterpret_cast<const uint4*>(hrow + t);
-              const uint32_t v[4] = {q.x, q.y, q.z, q.w};
-              PS_UNROLL
-              for (int j = 0; j < 4; ++j) {
-                // bytes 0/1 at bits 0, 8, 16, 24 to bits 0..3: the holes of columns t + 4j .. t + 4j + 3
-                const uint32_t h = (v[j] & 1u) | ((v[j] >> 7) & 2u) | ((v[j] >> 14) & 4u) | ((v[j] >> 21) & 8u);
-                half |= (~h & 0xfu) << (4 * j);
-              }
-            }
-            const uint32_t upper = static_cast<uint32_t>(__shfl_sync(0xffffffffu, static_cast<int>(half), lane | 1));
-            if ((lane & 1) == 0 && t < Wc) landed[t >> 5] = half | (upper << 16);
-          }
-          continue;
-        }
         for (int t0 = 0; t0 < Wc; t0 += 32 * kFusedSplatBatch) {  // the same iterations in every lane
           bool is_hole[kFusedSplatBatch];
           PS_UNROLL
