@@ -33,13 +33,14 @@
 
 namespace pseudostereo {
 
-// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 127 registers a thread (ptxas -v, sm_90,
+// __launch_bounds__(kFusedThreads, kFusedBackwardBlocks): 2 blocks an SM, 128 registers a thread (ptxas -v, sm_90,
 // float), no spills, since the term passes and the gather load kFusedPlaneBatch planes at once (2026-12-22, H200,
 // docs/benchmarks.md, "Fewer barriers a band"): against one plane at a time at 4 blocks (64 registers), 0.970 at
 // 8x3x256x512, 0.892 at 2x3x375x1242 and 0.654 at 16x3x1024x2048. The batched term passes alone at 3 blocks (80
 // registers) were 1.158 at 8x3x256x512, and at 4 blocks they spilled (1.04-1.07). Before the batches, 4 blocks had
 // taken the backward at 8x3x256x512 from 96.8 to 81.0 us against 3 on the H100 (2026-12-21). 112 registers until the
-// gather deferred its sources with target terms (2026-12-22), 122 until its band pointers and batched loads.
+// gather deferred its sources with target terms (2026-12-22), 122 until its band pointers and batched loads, 127 until
+// the block-wide landed mask (2026-12-23).
 constexpr int kFusedBackwardBlocks = 2;
 // the 16-column slots of the hole mask a lane loads at once in the backward's landed mask (step 1)
 constexpr int kFusedMaskBatch = 4;
@@ -143,7 +144,8 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       // halves with a shuffle. Else a warp takes a row, its lanes' loads one byte a column in batches of
       // kFusedSplatBatch, as in the forward's splat. The byte loads were 14 % of the backward's stall samples at
       // 8x3x256x512 (H100, 2026-12-22, docs/benchmarks.md); the 16-byte loads a warp a row still waited for
-      // memory once a row (3 rows a warp there).
+      // memory once a row (3 rows a warp there). The block-wide loop took the backward to 0.996 of that at
+      // 8x3x256x512 and 0.965 at 16x3x1024x2048 (H100, 2026-12-23).
       const bool wide_rows = Wc % 16 == 0 && reinterpret_cast<uintptr_t>(hole) % 16 == 0;
       if (wide_rows) {
         const int slots = 2 * nw, n_slots = static_cast<int>(D.n_rows) * slots;
