@@ -19,6 +19,9 @@
 #                                                #   default "pixel term fused"), fused's band heights (BAND_ROWS),
 #                                                #   Nsight Compute on both fused kernels, with where their
 #                                                #   warps stall per source line (ncu_source)
+#   OUT=dir bash benchmarks/gpu_all.sh split    # the split forward against fused: CUDA tests, the sweep of fused and
+#                                                #   split (SWEEP_MODES, SWEEP_SHAPES), split's profile, the
+#                                                #   sanitizers and the timings under split
 #   OUT=dir bash benchmarks/gpu_all.sh rows     # the fused kernels' band heights (fused_band_rows): CUDA tests,
 #                                                #   the sanitizers under fused, then the sweep of fused with its
 #                                                #   own bands against fixed heights (ROWS_SET, default
@@ -178,6 +181,24 @@ if [[ $PHASE == fused ]]; then
   done
   ncu_source ncu_fused render_fused_kernel
   ncu_source ncu_fused_backward render_fused_backward
+fi
+if [[ $PHASE == split ]]; then
+  # the split forward (the fused splat alone, then one launch for the levels and passes) against fused, in order
+  # of priority: the CUDA suite, the sweep of fused against split with its own and fixed fill bands (SWEEP_MODES,
+  # on SWEEP_SHAPES), split's profile (each launch's device time), the sanitizers under split, the timings under
+  # split
+  step pytest_cuda 150 python -m pytest tests/test_render.py -q -p no:cacheprovider -k cuda --tb=short
+  grep -a -E "FAILED|ERROR" "$LOGS/pytest_cuda.txt" | head -12; tail -1 "$LOGS/pytest_cuda.txt"
+  step sweep_fill 150 python benchmarks/sweep_fill.py --modes ${SWEEP_MODES:-fused split split::2 split::4 split::8} \
+    --shapes ${SWEEP_SHAPES:-8x3x256x512 2x3x375x1242 16x3x1024x2048 4x3x256x512 16x3x256x512} \
+    --json "$LOGS/sweep_fill.json"
+  cat "$LOGS/sweep_fill.txt"
+  step profile_split 40 env PSEUDOSTEREO_CUDA_FILL=split python benchmarks/profile_render.py
+  cat "$LOGS/profile_split.txt"
+  sanitize split
+  step bench_render_split 60 env PSEUDOSTEREO_CUDA_FILL=split python benchmarks/bench_render.py --device cuda \
+    --json "$LOGS/bench_render_split.json"
+  tail -7 "$LOGS/bench_render_split.txt"
 fi
 if [[ $PHASE == rows ]]; then
   # fused_band_rows (fused_forward.cuh) against fixed band heights, interleaved in one sweep (sweep_fill.py's

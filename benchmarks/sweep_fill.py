@@ -3,14 +3,16 @@
     python benchmarks/sweep_fill.py                                   # pixel, term, auto on the default shapes
     python benchmarks/sweep_fill.py --modes pixel term band --shapes 8x3x256x512 2x3x375x1242 --json out.json
     python benchmarks/sweep_fill.py --modes fused fused:4 fused:6 fused:8    # fused's own bands, then 4, 6, 8 rows
+    python benchmarks/sweep_fill.py --modes fused split split::2 split::4    # the split forward, its fill's bands
 
 For each shape, each PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) is timed on the same inputs, the
 variants interleaved over --rounds rounds so that a change of the machine's speed shows in all of them alike:
 forward and backward medians of CUDA-graph replays (bench_render.py's timing), then the median over the rounds.
 Prints a line per shape as soon as it is timed, then a table per direction with the rows (B * H) that auto's
 thresholds read, each variant's time and its ratio to the first variant (the baseline, pixel by default), and
-the fastest. A variant MODE:ROWS also sets PSEUDOSTEREO_CUDA_BAND_ROWS=ROWS (the own rows of a band of the band
-and fused variants; MODE alone leaves it unset, the kernels' own choice). bench_render.py stays the benchmark
+the fastest. A variant MODE:ROWS also sets PSEUDOSTEREO_CUDA_BAND_ROWS=ROWS (the own rows of a band of the band,
+fused and split variants; MODE alone leaves it unset, the kernels' own choice), MODE:ROWS:FILL_ROWS also
+PSEUDOSTEREO_CUDA_FILL_ROWS=FILL_ROWS (the split forward's fill bands; ROWS may be empty: split::4). bench_render.py stays the benchmark
 against the reference; this is the tool that sets auto's thresholds.
 """
 from __future__ import annotations
@@ -47,13 +49,16 @@ def parse_shape(text):
 
 
 def parse_mode(text):
-    """MODE or MODE:ROWS -> (MODE, ROWS or None), ROWS a band's own rows from 1 to 256 (launch.cuh)."""
-    mode, sep, rows = text.partition(":")
-    if not sep:
-        return mode, None
-    if not rows.isdigit() or not 1 <= int(rows) <= 256:
-        raise argparse.ArgumentTypeError(f"expected MODE or MODE:ROWS with ROWS from 1 to 256, got '{text}'")
-    return mode, int(rows)
+    """MODE, MODE:ROWS or MODE:ROWS:FILL_ROWS -> (MODE, ROWS or None, FILL_ROWS or None): ROWS a band's own rows
+    (PSEUDOSTEREO_CUDA_BAND_ROWS), FILL_ROWS those of the split forward's fill (PSEUDOSTEREO_CUDA_FILL_ROWS), each
+    from 1 to 256 or empty for the kernels' own choice (launch.cuh)."""
+    mode, *settings = text.split(":")
+    if len(settings) > 2 or (settings and not any(settings)) or any(
+            r and (not r.isdigit() or not 1 <= int(r) <= 256) for r in settings):
+        raise argparse.ArgumentTypeError("expected MODE, MODE:ROWS or MODE:ROWS:FILL_ROWS with ROWS and FILL_ROWS "
+                                         f"from 1 to 256 (or one of them empty), got '{text}'")
+    rows, fill_rows = (int(r) if r else None for r in (settings + ["", ""])[:2])
+    return mode, rows, fill_rows
 
 
 def mode_arg(text):
@@ -62,13 +67,14 @@ def mode_arg(text):
 
 
 def time_mode(mode, fwd_fns, bwd_fns):
-    # both read by the op at every call, so also at graph capture
-    fill, rows = parse_mode(mode)
+    # read by the op at every call, so also at graph capture
+    fill, rows, fill_rows = parse_mode(mode)
     os.environ["PSEUDOSTEREO_CUDA_FILL"] = fill
-    if rows is None:
-        os.environ.pop("PSEUDOSTEREO_CUDA_BAND_ROWS", None)
-    else:
-        os.environ["PSEUDOSTEREO_CUDA_BAND_ROWS"] = str(rows)
+    for name, value in (("PSEUDOSTEREO_CUDA_BAND_ROWS", rows), ("PSEUDOSTEREO_CUDA_FILL_ROWS", fill_rows)):
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = str(value)
     return time_cuda_graph(fwd_fns), time_cuda_graph(bwd_fns)
 
 
@@ -102,8 +108,8 @@ def print_table(direction, results, modes):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--modes", nargs="+", default=["pixel", "term", "auto"], type=mode_arg,
-                   help="PSEUDOSTEREO_CUDA_FILL variants, each MODE or MODE:ROWS (PSEUDOSTEREO_CUDA_BAND_ROWS); the "
-                   "first is the baseline of the ratios")
+                   help="PSEUDOSTEREO_CUDA_FILL variants, each MODE, MODE:ROWS (PSEUDOSTEREO_CUDA_BAND_ROWS) or "
+                   "MODE:ROWS:FILL_ROWS (PSEUDOSTEREO_CUDA_FILL_ROWS); the first is the baseline of the ratios")
     p.add_argument("--shapes", nargs="+", type=parse_shape, default=[parse_shape(s) for s in DEFAULT_SHAPES])
     p.add_argument("--fill-iters", type=int, default=4)
     p.add_argument("--rounds", type=int, default=3)

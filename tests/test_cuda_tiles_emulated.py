@@ -103,7 +103,7 @@ def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
 
 
 def test_fill_mode_named_variants(harness, monkeypatch):
-    for mode in ("pixel", "bits", "tile", "group", "term", "band", "fused"):
+    for mode in ("pixel", "bits", "tile", "group", "term", "band", "fused", "split"):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", mode)
         assert {harness.fill_mode(rows, w, f, bwd) for rows in (1, 2048, 1 << 20) for w in (64, 4096)
                 for f in (0, 4, 16) for bwd in (False, True)} == {mode}
@@ -117,7 +117,7 @@ def test_fill_mode_unknown_is_an_error(harness, monkeypatch):
     for bad in ("tiles", "Auto", "pixel "):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", bad)
         with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, "
-                                               f"band or fused, got '{bad}'"):
+                                               f"band, fused or split, got '{bad}'"):
             harness.fill_mode(2048, 512, 4, True)
 
 
@@ -198,6 +198,21 @@ def test_emulated_fused_forward_matches_cpu_kernel(harness, case, rows):
     assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
 
 
+@pytest.mark.parametrize("rows, fill_rows", [(0, 0), (1, 3), (3, 1), (8, 8)])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_split_forward_matches_cpu_kernel(harness, case, rows, fill_rows):
+    """The split forward (the fused splat alone on bands without halo rows, writing the landed masks, then
+    render_split_fill_kernel's levels and passes over each band's rows and F rows on each side) bitwise against the
+    CPU kernel, with the two launches' bands of different heights, so a fill band's rows come from several splat
+    bands. Outputs and scratch start as NaN and the landed masks as all ones."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
+    if not 1 <= fill_iters <= 8:
+        pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, fill_rows), ref)
+
+
 # Rows longer than one batch of the fused forward's splat (32 lanes x kFusedForwardKeyBatch = 512 columns of
 # disparity loads and z-buffer atomics; a longer row takes several batches), and one of exactly that length.
 WIDE_FORWARD_CASES = [
@@ -215,6 +230,7 @@ def test_emulated_fused_forward_wide_rows(harness, case, rows):
     image, disp = random_render_inputs(*shape, seed=100 + case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
     assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows), ref)
 
 
 @pytest.mark.parametrize("rows", [0, 1, 3, 8])

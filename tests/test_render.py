@@ -494,7 +494,7 @@ CUDA_FILL_CASES = [  # (shape, kind, baseline, fill_iters, dtype)
 
 
 @pytest.mark.cuda
-@pytest.mark.parametrize("mode", ["auto", "pixel", "bits", "tile", "term", "band", "fused"])
+@pytest.mark.parametrize("mode", ["auto", "pixel", "bits", "tile", "term", "band", "fused", "split"])
 @pytest.mark.parametrize("case", range(len(CUDA_FILL_CASES)))
 def test_cuda_fill_modes_are_bitwise_group(case, mode, monkeypatch):
     """Every PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) computes exactly what the first per-pass
@@ -515,6 +515,19 @@ def test_cuda_band_rows_are_bitwise_group(case, rows, mode, monkeypatch):
         pytest.skip("no CUDA device")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_BAND_ROWS", rows)
     assert_fill_mode_is_bitwise_group(case, mode, monkeypatch)
+
+
+@pytest.mark.cuda
+@pytest.mark.parametrize("rows, fill_rows", [("1", "3"), ("3", "1"), ("16", "16")])
+@pytest.mark.parametrize("case", [0, 3, 6, 7, 12, 13])
+def test_cuda_split_rows_are_bitwise_group(case, rows, fill_rows, monkeypatch):
+    """The split forward with its splat's and its fill's bands of different heights (PSEUDOSTEREO_CUDA_BAND_ROWS,
+    PSEUDOSTEREO_CUDA_FILL_ROWS) equals group bitwise, and runs as its two launches."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_BAND_ROWS", rows)
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_ROWS", fill_rows)
+    assert_fill_mode_is_bitwise_group(case, "split", monkeypatch)
 
 
 def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
@@ -588,6 +601,42 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
         assert ("::fill_backward_kernel<" in bwd) == (bwd_kind == "pixel"), (shape, bwd)
 
 
+def pseudostereo_kernel_names(fn):
+    """The names of the CUDA kernels of this package that fn() launches, in order."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CUDA]) as prof:
+        fn()
+        torch.cuda.synchronize()
+    return [ev.name for ev in prof.events()
+            if ev.device_type == torch.autograd.DeviceType.CUDA and "pseudostereo" in ev.name]
+
+
+@pytest.mark.cuda
+def test_cuda_fill_split_is_two_launches_within_its_range(monkeypatch):
+    """PSEUDOSTEREO_CUDA_FILL=split runs the forward as render_fused_kernel (the splat) then
+    render_split_fill_kernel, one launch each, the fused forward alone for fill_iters 0, the pixel kernels beyond
+    the fused range (fill_iters 16), and the backward as fused's one launch."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "split")
+    for fill_iters, want in ((4, ["render_fused_kernel", "render_split_fill_kernel"]), (0, ["render_fused_kernel"]),
+                             (16, None)):
+        image, disp = random_render_inputs(4, 3, 64, 96, seed=fill_iters, device="cuda")
+        out = kernel(image, disp, 1.0, fill_iters)
+        fwd = pseudostereo_kernel_names(lambda: kernel(image, disp, 1.0, fill_iters))
+        if want is None:
+            assert not any("render_fused" in n or "split" in n for n in fwd), fwd
+            assert any("fill_pixel_pass" in n for n in fwd), fwd
+        else:
+            assert len(fwd) == len(want) and all(w in n for w, n in zip(want, fwd)), fwd
+        g, gd = torch.rand_like(image), torch.rand_like(disp)
+        bwd = pseudostereo_kernel_names(
+            lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, fill_iters))
+        if want is not None:
+            assert len(bwd) == 1 and "render_fused_backward_kernel" in bwd[0], bwd
+
+
 @pytest.mark.cuda
 def test_cuda_fill_fused_is_one_launch_within_its_range(monkeypatch):
     """PSEUDOSTEREO_CUDA_FILL=fused runs the forward as one render_fused_kernel launch and the backward as one
@@ -595,17 +644,8 @@ def test_cuda_fill_fused_is_one_launch_within_its_range(monkeypatch):
     shared memory a band needs (W = 16384) is beyond their range."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
-    from torch.profiler import ProfilerActivity, profile
-
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "fused")
-
-    def kernel_names(fn):
-        with profile(activities=[ProfilerActivity.CUDA]) as prof:
-            fn()
-            torch.cuda.synchronize()
-        return [ev.name for ev in prof.events()
-                if ev.device_type == torch.autograd.DeviceType.CUDA and "pseudostereo" in ev.name]
-
+    kernel_names = pseudostereo_kernel_names
     for (b, h, w), fill_iters, fwd_fused, bwd_fused in (((8, 1024, 64), 4, True, True),
                                                         ((2, 64, 96), 16, False, False),
                                                         ((1, 7, 16384), 4, False, False)):
@@ -632,7 +672,7 @@ def test_cuda_fill_mode_unknown_is_an_error(monkeypatch):
     image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "tiles")
     with pytest.raises(RuntimeError,
-                       match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, band or fused"):
+                       match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, band, fused or split"):
         kernel(image, disp, 1.0, 4)
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "band")
     for rows in ("0", "257", "8x"):

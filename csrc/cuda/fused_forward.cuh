@@ -55,6 +55,8 @@ constexpr int64_t kFusedMaxWidth = 65535;
 // slower than 3 on the H100 (2026-12-21).
 constexpr int kFusedThreads = 256;
 constexpr int kFusedForwardBlocks = 2;
+// The split fill (render_split_fill_kernel) holds no splat: 3 blocks an SM by registers (80 a thread).
+constexpr int kSplitFillBlocks = 3;
 constexpr uint16_t kFusedNoSource = 0xffffu;
 // the columns a lane handles at once: kFusedSplatBatch in the backward's landed masks and gather
 // (render_fused_backward_kernel); in the forward's splat (step 1), kFusedForwardKeyBatch for the disparities'
@@ -111,8 +113,9 @@ inline int64_t fused_band_rows(int64_t B, int64_t H, int F, int64_t rows, int64_
   return best;
 }
 
-// The geometry of a fused forward launch with R own rows per band.
-inline FusedLaunch fused_geometry(int64_t B, int64_t H, int64_t W, int F, int64_t R) {
+// The geometry of a fused forward launch with R own rows per band; fill_only: of the split fill's launch
+// (render_split_fill_kernel), which has no z-buffers and no halo winners, only the lists, the masks and the counts.
+inline FusedLaunch fused_geometry(int64_t B, int64_t H, int64_t W, int F, int64_t R, bool fill_only = false) {
   FusedLaunch L;
   L.R = R;
   L.bands_per_image = (H + R - 1) / R;
@@ -120,11 +123,11 @@ inline FusedLaunch fused_geometry(int64_t B, int64_t H, int64_t W, int F, int64_
   L.reach = F;
   L.ext_rows = L.R + 2 * F;
   L.words = (W + 31) / 32;
-  const size_t keys = static_cast<size_t>(kFusedThreads / 32) * W * sizeof(unsigned long long);
+  const size_t keys = fill_only ? 0 : static_cast<size_t>(kFusedThreads / 32) * W * sizeof(unsigned long long);
   const size_t lists = static_cast<size_t>(L.ext_rows) * W * sizeof(uint32_t);
   L.keys_bytes = std::max(keys, lists);
   L.winners_offset = L.keys_bytes;
-  const size_t winners = static_cast<size_t>(2 * F) * W * sizeof(uint16_t);
+  const size_t winners = fill_only ? 0 : static_cast<size_t>(2 * F) * W * sizeof(uint16_t);
   L.masks_offset = (L.winners_offset + winners + 15) / 16 * 16;
   const size_t masks = static_cast<size_t>(std::max(F, 1) + 1) * L.ext_rows * L.words * sizeof(uint32_t);
   L.counts_offset = L.masks_offset + masks;
@@ -138,6 +141,18 @@ template <typename PerSm>
 inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t rows, int64_t sms, PerSm per_sm) {
   const auto smem_of = [&](int64_t R) { return fused_geometry(B, H, W, F, R).smem; };
   return fused_geometry(B, H, W, F, fused_band_rows(B, H, F, rows, sms, smem_of, per_sm));
+}
+
+// The split forward's two launches (PSEUDOSTEREO_CUDA_FILL=split): the splat, render_fused_kernel<..., true> with
+// bands of fused_launch's choice for F = 0 (no halo rows), and the fill, render_split_fill_kernel with bands of R own
+// rows and F halo rows on each side; rows > 0 sets the splat's R (PSEUDOSTEREO_CUDA_BAND_ROWS), fill_rows > 0 the
+// fill's (PSEUDOSTEREO_CUDA_FILL_ROWS). The fill's R is fused_band_rows' choice: its bands' work is latency (a mask
+// load and F passes of a few dozen holes), which the model's waves x max(R + 2F, warps) only approximates.
+template <typename PerSm>
+inline FusedLaunch split_fill_launch(int64_t B, int64_t H, int64_t W, int F, int64_t fill_rows, int64_t sms,
+                                     PerSm per_sm) {
+  const auto smem_of = [&](int64_t R) { return fused_geometry(B, H, W, F, R, true).smem; };
+  return fused_geometry(B, H, W, F, fused_band_rows(B, H, F, fill_rows, sms, smem_of, per_sm), true);
 }
 
 // n / d for 0 <= n < 2^31 and 1 <= d < 2^31 as a multiply-high, an add and a shift (Granlund and Montgomery's
@@ -287,16 +302,102 @@ struct FusedMasks {
   }
 };
 
+// Step 3 of the fused forward and the passes of the split fill (render_split_fill_kernel), with D_0..D_F of the
+// band's rows in D: pass k = 1..F fills the level-k pixels at most F - k rows outside the band with the mean of
+// their level-(k-1) neighbours. Those are read from `out` and `rdisp` at the band's own rows (written by the splat
+// or by pass k - 1), from the block's scratch at filled halo pixels, and at landed halo pixels (k = 1) from the
+// image at their winner's column (kViaWinners, the fused forward: `winners` holds the halo rows' winners, 2F x W)
+// or from `out` and `rdisp` (the split fill, whose splat launch wrote every row's landed values). Level k's list is
+// at the front of the list buffer for odd k, at its end for even k; pass k lists level k + 1 while it fills level
+// k, so one barrier ends both. Starts with the level-1 listing (D complete and visible), ends with a barrier.
+template <typename img_t, typename disp_t, bool kViaWinners>
+__device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
+                                             img_t* out, disp_t* rdisp, img_t* simg, disp_t* sdisp, const Band& band,
+                                             const FusedMasks& D, const uint16_t* winners, uint32_t* list,
+                                             int* counts, int64_t C, int64_t H, int64_t W, int F) {
+  using img_acc = at::opmath_type<img_t>;
+  using disp_acc = at::opmath_type<disp_t>;
+  const int64_t b = band.b, l0 = band.l0, HW = H * W;
+  // the halo row y's winners: rows above the band first (y0 - 1 - y), then those below (F + y - y1)
+  auto winner_row = [&](int64_t y) { return winners + (y < band.y0 ? band.y0 - 1 - y : F + y - band.y1) * W; };
+  const int64_t cap = D.n_rows * W;
+  auto list_at = [&](int k) {
+    D.list_level_at(
+        k, counts + k, list, cap, k % 2 == 1, [&](int64_t r) { return band.dist(l0 + r) <= F - k; },
+        [&](int64_t r, int64_t x) { return static_cast<uint32_t>((r << 16) | x); });
+  };
+  list_at(1);
+  __syncthreads();
+  for (int k = 1; k <= F; ++k) {
+    const int n = counts[k];
+    const uint32_t* const lk = FusedMasks::listed(list, cap, k % 2 == 1, n);
+    for (int j = threadIdx.x; j < n; j += blockDim.x) {
+      const int64_t r = lk[j] >> 16, x = lk[j] & 0xffffu, y = l0 + r;
+      const uint32_t m = D.neighbours_with_level(k - 1, r, x);
+      // The neighbours' values, from three rows y - 1, y, y + 1. Per row, the address of plane c0 and the stride
+      // between planes, so that a batch of planes costs one address per neighbour. The planes go in batches of
+      // kFusedPlaneBatch, the disparity with the first, and every load of a batch is issued before its stores: a
+      // store to `out` may alias a later load as far as the compiler knows, so one plane at a time waited for
+      // memory once per plane (no value is read in the pass that writes it).
+      const int n_nb = popcount8(m);
+      for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
+        const img_t* irow[3];
+        const disp_t* drow[3];
+        unsigned via_winner = 0u, in_scratch = 0u;  // bit ry
+        PS_UNROLL
+        for (int ry = 0; ry < 3; ++ry) {
+          const int64_t yy = y + ry - 1;
+          if (band.dist(yy) != 0 && k == 1) {
+            irow[ry] = (kViaWinners ? image : out) + (b * C + c0) * HW + yy * W;
+            drow[ry] = (kViaWinners ? disp : rdisp) + b * HW + yy * W;
+            if (kViaWinners) via_winner |= 1u << ry;
+          } else {
+            irow[ry] = band.row(out, simg, blockIdx.x, C, c0, H, W, yy);
+            drow[ry] = band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, yy);
+            if (band.dist(yy) != 0) in_scratch |= 1u << ry;
+          }
+        }
+        img_acc s[kFusedPlaneBatch];
+        PS_UNROLL
+        for (int p = 0; p < kFusedPlaneBatch; ++p) s[p] = img_acc(0);
+        disp_acc sd = disp_acc(0);
+        PS_UNROLL
+        for (int i = 0; i < 8; ++i) {
+          if (!((m >> i) & 1u)) continue;
+          const int ry = nb_dy(i) + 1;
+          const int64_t xx = x + nb_dx(i);
+          const int64_t col = (via_winner >> ry) & 1u ? static_cast<int64_t>(winner_row(y + ry - 1)[xx]) : xx;
+          const int64_t stride = (in_scratch >> ry) & 1u ? W : HW;
+          PS_UNROLL
+          for (int p = 0; p < kFusedPlaneBatch; ++p)
+            if (c0 + p < C) s[p] += static_cast<img_acc>(irow[ry][col + p * stride]);
+          if (c0 == 0) sd += static_cast<disp_acc>(drow[ry][col]);
+        }
+        PS_UNROLL
+        for (int p = 0; p < kFusedPlaneBatch; ++p)
+          if (c0 + p < C)
+            band.row(out, simg, blockIdx.x, C, c0 + p, H, W, y)[x] =
+                static_cast<img_t>(s[p] / static_cast<img_acc>(n_nb));
+        if (c0 == 0)
+          band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] = static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
+      }
+    }
+    if (k < F) list_at(k + 1);
+    __syncthreads();  // the next pass reads these values and the list of its level
+  }
+}
+
 // simg: [grid, 2 (F - 1), C, W] and sdisp: [grid, 2 (F - 1), W], the filled halo values of the band a block is
-// on (Band's halo rows; only the entries of filled holes are written and read).
-template <typename img_t, typename disp_t>
+// on (Band's halo rows; only the entries of filled holes are written and read). kSplit: the splat launch of the
+// split forward (PSEUDOSTEREO_CUDA_FILL=split, render_split_fill_kernel below): bands without halo rows (launched
+// with fused_geometry's F = 0 layout), no levels and no passes; F only sets what a hole starts as, and each row's
+// landed mask goes to landed_out ([B, H, ceil(W / 32)] words) for the fill launch.
+template <typename img_t, typename disp_t, bool kSplit = false>
 __global__ void __launch_bounds__(kFusedThreads, kFusedForwardBlocks)
 render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp, img_t* out, disp_t* rdisp,
                     bool* __restrict__ hole, bool* __restrict__ valid, img_t* simg, disp_t* sdisp, int64_t B,
                     int64_t C, int64_t H, int64_t W, float baseline, int F, int64_t R, int64_t bands_per_image,
-                    size_t winners_offset, size_t masks_offset, size_t counts_offset) {
-  using img_acc = at::opmath_type<img_t>;
-  using disp_acc = at::opmath_type<disp_t>;
+                    size_t winners_offset, size_t masks_offset, size_t counts_offset, uint32_t* landed_out) {
   extern __shared__ __align__(16) uint8_t fused_smem[];
   unsigned long long* const all_keys = reinterpret_cast<unsigned long long*>(fused_smem);
   uint32_t* const list = reinterpret_cast<uint32_t*>(fused_smem);  // after the splat
@@ -307,8 +408,9 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
   unsigned long long* const keys = all_keys + warp * W;
   const int64_t HW = H * W, words = (W + 31) / 32;
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
-    // rows [l0, l1): the band's own rows [y0, y1) and F more on each side, within the image
-    const Band band(g, bands_per_image, R, H, F, F > 0 ? F - 1 : 0);
+    // rows [l0, l1): the band's own rows [y0, y1) and F more on each side (none with kSplit), within the image
+    const int reach = kSplit ? 0 : F;
+    const Band band(g, bands_per_image, R, H, reach, reach > 0 ? reach - 1 : 0);
     const int64_t b = band.b, l0 = band.l0;
     const img_t* const img_b = image + b * C * HW;
     const disp_t* const disp_b = disp + b * HW;
@@ -361,7 +463,10 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
           const int t = t0 + 32 * i + lane;
           const unsigned long long key = t < Wc ? keys[t] : 0ull;
           const uint32_t ballot = __ballot_sync(0xffffffffu, key != 0ull);
-          if (lane == 0 && t0 + 32 * i < Wc) landed[t0 / 32 + i] = ballot;
+          if (lane == 0 && t0 + 32 * i < Wc) {
+            landed[t0 / 32 + i] = ballot;
+            if (kSplit) landed_out[(b * H + y) * words + t0 / 32 + i] = ballot;
+          }
           from[i] = key != 0ull ? static_cast<int>(key_source(key)) : -1;
         }
         if (!own) {
@@ -436,82 +541,47 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
       __syncwarp();  // the warp's next row reuses its keys and won bits
     }
     __syncthreads();
-    if (F > 0) {
+    if (F > 0 && !kSplit) {
       // 2. the levels
       D.grow(F);
-      // 3. the passes. Level k's list is at the front of the list buffer for odd k, at its end for even k; pass k
-      // lists level k + 1 while it fills level k, so one barrier ends both
-      const int64_t cap = D.n_rows * W;
-      auto list_at = [&](int k) {
-        D.list_level_at(
-            k, counts + k, list, cap, k % 2 == 1, [&](int64_t r) { return band.dist(l0 + r) <= F - k; },
-            [&](int64_t r, int64_t x) { return static_cast<uint32_t>((r << 16) | x); });
-      };
-      list_at(1);
-      __syncthreads();
-      for (int k = 1; k <= F; ++k) {
-        const int n = counts[k];
-        const uint32_t* const lk = FusedMasks::listed(list, cap, k % 2 == 1, n);
-        for (int j = threadIdx.x; j < n; j += blockDim.x) {
-          const int64_t r = lk[j] >> 16, x = lk[j] & 0xffffu, y = l0 + r;
-          const uint32_t m = D.neighbours_with_level(k - 1, r, x);
-          // The neighbours' values, from three rows y - 1, y, y + 1: the outputs at the band's own rows, the
-          // winners' source pixels at landed halo pixels (k = 1), the block's scratch at filled halo pixels. Per
-          // row, the address of plane c0 and the stride between planes, so that a batch of planes costs one
-          // address per neighbour. The planes go in batches of kFusedPlaneBatch, the disparity with the first, and
-          // every load of a batch is issued before its stores: a store to `out` may alias a later load as far as
-          // the compiler knows, so one plane at a time waited for memory once per plane (no value is read in the
-          // pass that writes it).
-          const int n_nb = popcount8(m);
-          for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
-            const img_t* irow[3];
-            const disp_t* drow[3];
-            unsigned via_winner = 0u, in_scratch = 0u;  // bit ry
-            PS_UNROLL
-            for (int ry = 0; ry < 3; ++ry) {
-              const int64_t yy = y + ry - 1;
-              if (band.dist(yy) != 0 && k == 1) {
-                irow[ry] = image + (b * C + c0) * HW + yy * W;
-                drow[ry] = disp + b * HW + yy * W;
-                via_winner |= 1u << ry;
-              } else {
-                irow[ry] = band.row(out, simg, blockIdx.x, C, c0, H, W, yy);
-                drow[ry] = band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, yy);
-                if (band.dist(yy) != 0) in_scratch |= 1u << ry;
-              }
-            }
-            img_acc s[kFusedPlaneBatch];
-            PS_UNROLL
-            for (int p = 0; p < kFusedPlaneBatch; ++p) s[p] = img_acc(0);
-            disp_acc sd = disp_acc(0);
-            PS_UNROLL
-            for (int i = 0; i < 8; ++i) {
-              if (!((m >> i) & 1u)) continue;
-              const int ry = nb_dy(i) + 1;
-              const int64_t xx = x + nb_dx(i);
-              const int64_t col = (via_winner >> ry) & 1u ? static_cast<int64_t>(winner_row(y + ry - 1)[xx]) : xx;
-              const int64_t stride = (in_scratch >> ry) & 1u ? W : HW;
-              PS_UNROLL
-              for (int p = 0; p < kFusedPlaneBatch; ++p)
-                if (c0 + p < C) s[p] += static_cast<img_acc>(irow[ry][col + p * stride]);
-              if (c0 == 0) sd += static_cast<disp_acc>(drow[ry][col]);
-            }
-            PS_UNROLL
-            for (int p = 0; p < kFusedPlaneBatch; ++p)
-              if (c0 + p < C)
-                band.row(out, simg, blockIdx.x, C, c0 + p, H, W, y)[x] =
-                    static_cast<img_t>(s[p] / static_cast<img_acc>(n_nb));
-            if (c0 == 0)
-              band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] =
-                  static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
-          }
-        }
-        if (k < F) list_at(k + 1);
-        __syncthreads();  // the next pass reads these values and the list of its level
-      }
+      // 3. the passes
+      fused_passes<img_t, disp_t, true>(image, disp, out, rdisp, simg, sdisp, band, D, winners, list, counts, C, H, W,
+                                        F);
     }
-    // the next band rewrites the keys, masks and counts (without F, nothing read them after the barrier above)
-    if (F == 0) __syncthreads();
+    // the next band rewrites the keys, masks and counts (without passes, nothing read them after the barrier above)
+    if (F == 0 || kSplit) __syncthreads();
+  }
+}
+
+// The fill launch of the split forward (PSEUDOSTEREO_CUDA_FILL=split), after render_fused_kernel<..., true> has
+// written every row's outputs (a hole as its source pixel, what it keeps beyond level F) and landed mask: steps 2
+// and 3 of the fused forward, with the band's D_0 (its R own rows and F rows on each side) loaded from landed
+// (contiguous: the rows of one image follow each other) where the fused forward splats them again. A landed halo
+// pixel's value is in `out` and `rdisp` (the splat launch wrote it), so no winners are kept. Other bands write only
+// their own rows' holes of levels 1..F, which pass 1 here does not read and passes 2..F read from this block's
+// scratch, so no value is read that another block writes in this launch. simg and sdisp as render_fused_kernel's.
+template <typename img_t, typename disp_t>
+__global__ void __launch_bounds__(kFusedThreads, kSplitFillBlocks)
+render_split_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t* rdisp, img_t* simg, disp_t* sdisp,
+                         int64_t B, int64_t C, int64_t H, int64_t W, int F, int64_t R, int64_t bands_per_image,
+                         size_t masks_offset, size_t counts_offset) {
+  extern __shared__ __align__(16) uint8_t fused_smem[];
+  uint32_t* const list = reinterpret_cast<uint32_t*>(fused_smem);
+  uint32_t* const masks = reinterpret_cast<uint32_t*>(fused_smem + masks_offset);
+  int* const counts = reinterpret_cast<int*>(fused_smem + counts_offset);
+  const int64_t words = (W + 31) / 32;
+  for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
+    const Band band(g, bands_per_image, R, H, F, F - 1);
+    const FusedMasks D{masks, band.l1 - band.l0, words, W};
+    if (threadIdx.x <= kFusedMaxFill) counts[threadIdx.x] = 0;
+    // (32-bit indices, as in FusedMasks::grow)
+    const uint32_t* const from = landed + (band.b * H + band.l0) * words;
+    const int n = static_cast<int>(D.n_rows * words);
+    for (int i = threadIdx.x; i < n; i += blockDim.x) D.row(0, 0)[i] = from[i];
+    __syncthreads();
+    D.grow(F);
+    fused_passes<img_t, disp_t, false>(nullptr, nullptr, out, rdisp, simg, sdisp, band, D, nullptr, list, counts, C,
+                                       H, W, F);
   }
 }
 

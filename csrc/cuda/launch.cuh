@@ -52,11 +52,16 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //   fused: one launch a direction: the splat and all passes (fused_forward.cuh), the masks, the term passes and
 //          the gather (fused_backward.cuh), a block per band of rows that redoes its halo rows, for fill_iters <= 8
 //          (forward also W <= 65535) and what fits in shared memory (else the pixel kernels);
-//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: fused_band_rows's choice).
+//          PSEUDOSTEREO_CUDA_BAND_ROWS sets a band's rows (default: fused_band_rows's choice);
+//   split: the forward in two launches: the fused splat alone on bands without halo rows, writing every row's
+//          values and landed mask, then the fused forward's levels and passes, a block per band that reads its rows'
+//          landed masks where fused splats its halo rows again (fused_forward.cuh, render_split_fill_kernel), for
+//          fill_iters <= 8 and W <= 65535 (else as fused); the backward runs fused's. PSEUDOSTEREO_CUDA_BAND_ROWS
+//          sets the splat's band rows, PSEUDOSTEREO_CUDA_FILL_ROWS the fill's (default: fused_band_rows's choice).
 // The forward and the backward choose on their own: the backward reads only the hole and valid masks, so any
 // forward pairs with any backward. Timings per variant and shape: docs/benchmarks.md. Read at every call, so
 // tests and benchmarks can switch it.
-enum class FillMode { kGroup, kPixel, kTile, kBits, kTerm, kBand, kFused };
+enum class FillMode { kGroup, kPixel, kTile, kBits, kTerm, kBand, kFused, kSplit };
 
 // auto's thresholds on B * H, from the H200 run of 2026-12-19 (docs/benchmarks.md, "term and band on a GPU"):
 // term's passes run one warp per row, so they need many rows to fill the GPU, and then skip the landed pixels
@@ -115,21 +120,26 @@ inline FillMode cuda_fill_mode(int64_t rows, int64_t W, int F, bool backward) {
   if (std::strcmp(v, "term") == 0) return FillMode::kTerm;
   if (std::strcmp(v, "band") == 0) return FillMode::kBand;
   if (std::strcmp(v, "fused") == 0) return FillMode::kFused;
-  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, band or fused, got '", v,
-              "'");
+  if (std::strcmp(v, "split") == 0) return FillMode::kSplit;
+  TORCH_CHECK(false, "PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, band, fused or split, got '",
+              v, "'");
 }
 
-// PSEUDOSTEREO_CUDA_BAND_ROWS: the own rows of one band of the band fill, 1 to 256; unset or empty for
-// band_launch's choice. Read at every call, like the mode.
-inline int64_t cuda_band_rows() {
-  const char* v = std::getenv("PSEUDOSTEREO_CUDA_BAND_ROWS");
+// The band rows set by the environment variable `name`, 1 to 256; 0 when unset or empty. Read at every call,
+// like the mode.
+inline int64_t cuda_rows_setting(const char* name) {
+  const char* v = std::getenv(name);
   if (v == nullptr || *v == '\0') return 0;
   char* end = nullptr;
   const long r = std::strtol(v, &end, 10);
-  TORCH_CHECK(*end == '\0' && r >= 1 && r <= 256,
-              "PSEUDOSTEREO_CUDA_BAND_ROWS must be an integer from 1 to 256, got '", v, "'");
+  TORCH_CHECK(*end == '\0' && r >= 1 && r <= 256, name, " must be an integer from 1 to 256, got '", v, "'");
   return r;
 }
+// PSEUDOSTEREO_CUDA_BAND_ROWS: the own rows of one band of the band fill and the fused kernels (and the split
+// forward's splat); 0 for band_launch's (fused_band_rows') choice.
+inline int64_t cuda_band_rows() { return cuda_rows_setting("PSEUDOSTEREO_CUDA_BAND_ROWS"); }
+// PSEUDOSTEREO_CUDA_FILL_ROWS: the own rows of one band of the split forward's fill; 0 for fused_band_rows' choice.
+inline int64_t cuda_fill_rows() { return cuda_rows_setting("PSEUDOSTEREO_CUDA_FILL_ROWS"); }
 
 #if defined(__CUDACC__)
 // Raises `kernel`'s dynamic shared-memory limit on the current device to the most it may have: the device's most

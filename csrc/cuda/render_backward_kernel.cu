@@ -198,6 +198,7 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const int F = effective_fill_iters(fill_iters, H, W);
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
   FillMode mode = cuda_fill_mode(B * H, W, F, true);
+  if (mode == FillMode::kSplit) mode = FillMode::kFused;  // split differs from fused only in its forward
   if (mode == FillMode::kFused) {
     if (render_backward_fused(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F)) return {gimg, gdisp};
     // beyond the fused kernel's range: auto's per-pass choice, else (fused named) the pixel kernels

@@ -23,7 +23,8 @@
 //      then leaves the holes unwritten, as this kernel writes each of them.
 //      fill_tiles_kernel (fill_tiles.cuh): all passes of a tile in shared memory, from the hole mask.
 //   With PSEUDOSTEREO_CUDA_FILL=fused, render_fused_kernel (fused_forward.cuh) does steps 1 and 2 in one launch, a
-//   block per band of rows that splats its halo rows again.
+//   block per band of rows that splats its halo rows again. With PSEUDOSTEREO_CUDA_FILL=split, the same kernel
+//   without halo rows does step 1 and writes the landed masks, and render_split_fill_kernel does step 2.
 // The backward is in render_backward_kernel.cu (a second translation unit, so the two compile in parallel).
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
@@ -143,7 +144,56 @@ bool render_fused(const at::Tensor& image, const at::Tensor& disparity, at::Tens
           image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
           hole.data_ptr<bool>(), valid.data_ptr<bool>(), simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H,
           W, static_cast<float>(baseline), F, L.R, L.bands_per_image, L.winners_offset, L.masks_offset,
-          L.counts_offset);
+          L.counts_offset, nullptr);
+      C10_CUDA_KERNEL_LAUNCH_CHECK();
+    });
+  });
+  return fits;
+}
+
+// PSEUDOSTEREO_CUDA_FILL=split: the forward in two launches (launch.cuh), render_fused_kernel<..., true> (the
+// splat, with the landed masks) and render_split_fill_kernel (the levels and the passes), when fill_iters and W are
+// within the fused kernels' range and both launches' shared memory fits; returns false otherwise. With fill_iters 0
+// the fused forward is the splat alone, so it runs that.
+bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tensor& out, at::Tensor& rdisp,
+                  at::Tensor& hole, at::Tensor& valid, double baseline, int F) {
+  if (F == 0) return render_fused(image, disparity, out, rdisp, hole, valid, baseline, F);
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  if (F > kFusedMaxFill || W > kFusedMaxWidth) return false;
+  int smem_optin = 0, sms = 0;
+  C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, image.get_device()));
+  C10_CUDA_CHECK(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, image.get_device()));
+  cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
+  bool fits = false;
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "render_split_image", [&] {
+    using img_t = scalar_t;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_split_disp", [&] {
+      using disp_t = scalar_t;
+      auto splat = render_fused_kernel<img_t, disp_t, true>;
+      auto fill = render_split_fill_kernel<img_t, disp_t>;
+      const FusedLaunch S = fused_launch(B, H, W, 0, cuda_band_rows(), sms, [&](size_t smem) {
+        return fused_blocks_per_sm(splat, kFusedThreads, smem, smem_optin);
+      });
+      const FusedLaunch L = split_fill_launch(B, H, W, F, cuda_fill_rows(), sms, [&](size_t smem) {
+        return fused_blocks_per_sm(fill, kFusedThreads, smem, smem_optin);
+      });
+      if (S.smem > static_cast<size_t>(smem_optin) || L.smem > static_cast<size_t>(smem_optin)) return;
+      fits = true;
+      const int64_t words = (W + 31) / 32;
+      const at::Tensor landed = at::empty({B * H * words}, image.options().dtype(at::kInt));
+      uint32_t* const landed_p = reinterpret_cast<uint32_t*>(landed.data_ptr<int>());
+      const int64_t splat_grid = fused_grid(splat, S.smem, smem_optin, kFusedThreads, S.bands, sms);
+      splat<<<splat_grid, kFusedThreads, S.smem, stream>>>(
+          image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+          hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W, static_cast<float>(baseline),
+          F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset, S.counts_offset, landed_p);
+      C10_CUDA_KERNEL_LAUNCH_CHECK();
+      const int64_t grid = fused_grid(fill, L.smem, smem_optin, kFusedThreads, L.bands, sms);
+      const at::Tensor simg = at::empty({grid * 2 * (F - 1) * C * W}, image.options());
+      const at::Tensor sdisp = at::empty({grid * 2 * (F - 1) * W}, disparity.options());
+      fill<<<grid, kFusedThreads, L.smem, stream>>>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+                                                    simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F,
+                                                    L.R, L.bands_per_image, L.masks_offset, L.counts_offset);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
     });
   });
@@ -165,6 +215,10 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   if (N == 0) return {out, rdisp, hole, valid};
   const int F = effective_fill_iters(fill_iters, H, W);
   FillMode mode = cuda_fill_mode(B * H, W, F, false);
+  if (mode == FillMode::kSplit) {
+    if (render_split(image, disparity, out, rdisp, hole, valid, baseline, F)) return {out, rdisp, hole, valid};
+    mode = FillMode::kFused;  // beyond the split forward's range: fused's (whose range is no wider: the pixel kernels)
+  }
   if (mode == FillMode::kFused) {
     if (render_fused(image, disparity, out, rdisp, hole, valid, baseline, F)) return {out, rdisp, hole, valid};
     // beyond the fused kernel's range: auto's per-pass choice, else (fused named) the pixel kernels

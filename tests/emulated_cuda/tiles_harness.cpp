@@ -395,7 +395,52 @@ std::vector<at::Tensor> fwd_fused(at::Tensor image, at::Tensor disp, double base
                                            rdisp.data_ptr<disp_t>(), hole.data_ptr<bool>(), valid.data_ptr<bool>(),
                                            simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W,
                                            static_cast<float>(baseline), F, L.R, L.bands_per_image,
-                                           L.winners_offset, L.masks_offset, L.counts_offset);
+                                           L.winners_offset, L.masks_offset, L.counts_offset, nullptr);
+      });
+    });
+  });
+  return {out, rdisp, hole, valid};
+}
+
+// The split forward as render_kernel.cu runs it: render_fused_kernel<..., true> (bands of `rows` own rows, no halo)
+// writing the outputs and the landed masks, then render_split_fill_kernel with bands of `fill_rows` own rows (each
+// fused_launch's or split_fill_launch's choice for 132 SMs when 0). Outputs and scratch start as NaN and the landed
+// masks as all ones, so an entry left unwritten shows. fill_iters must be at least 1.
+std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters,
+                                  int64_t rows, int64_t fill_rows) {
+  check_render_inputs(image, disp, baseline, fill_iters);
+  image = image.contiguous();
+  disp = disp.contiguous();
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  const int F = effective_fill_iters(fill_iters, H, W);
+  TORCH_CHECK(F >= 1 && F <= kFusedMaxFill && W <= kFusedMaxWidth, "fwd_split: outside the split forward's range");
+  const FusedLaunch S = fused_launch(B, H, W, 0, rows, 132, emulated_fused_blocks_per_sm);
+  const FusedLaunch L = split_fill_launch(B, H, W, F, fill_rows, 132, emulated_fused_blocks_per_sm);
+  TORCH_CHECK(S.smem <= sizeof(fused_smem) && L.smem <= sizeof(fused_smem), "the split forward needs ", S.smem,
+              " and ", L.smem, " bytes of shared memory");
+  at::Tensor out = at::full(image.sizes(), NAN, image.options());
+  at::Tensor rdisp = at::full(disp.sizes(), NAN, disp.options());
+  at::Tensor hole = at::ones(disp.sizes(), disp.options().dtype(at::kBool));
+  at::Tensor valid = at::ones(disp.sizes(), disp.options().dtype(at::kBool));
+  at::Tensor landed = at::full({B * H * ((W + 31) / 32)}, -1, image.options().dtype(at::kInt));
+  at::Tensor simg = at::full({2 * (F - 1) * C * W}, NAN, image.options());
+  at::Tensor sdisp = at::full({2 * (F - 1) * W}, NAN, disp.options());
+  if (B * H * W == 0) return {out, rdisp, hole, valid};
+  uint32_t* const landed_p = reinterpret_cast<uint32_t*>(landed.data_ptr<int>());
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      run_block(kFusedThreads, [&] {
+        render_fused_kernel<img_t, disp_t, true>(
+            image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+            hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W, static_cast<float>(baseline),
+            F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset, S.counts_offset, landed_p);
+      });
+      run_block(kFusedThreads, [&] {
+        render_split_fill_kernel<img_t, disp_t>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+                                                simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R,
+                                                L.bands_per_image, L.masks_offset, L.counts_offset);
       });
     });
   });
@@ -487,6 +532,7 @@ std::string fill_mode(int64_t rows, int64_t W, int F, bool backward) {
     case FillMode::kTerm: return "term";
     case FillMode::kBand: return "band";
     case FillMode::kFused: return "fused";
+    case FillMode::kSplit: return "split";
   }
   return "?";
 }
@@ -501,6 +547,7 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fwd_term", &fwd_term);
   m.def("fwd_band", &fwd_band);
   m.def("fwd_fused", &fwd_fused);
+  m.def("fwd_split", &fwd_split);
   m.def("fused_rows", &fused_rows);
   m.def("fused_div", &fused_div);
   m.def("bwd_fused", &bwd_fused);
