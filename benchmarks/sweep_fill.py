@@ -12,8 +12,8 @@ Prints a line per shape as soon as it is timed, then a table per direction with 
 thresholds read, each variant's time and its ratio to the first variant (the baseline, pixel by default), and
 the fastest. A variant MODE:ROWS also sets PSEUDOSTEREO_CUDA_BAND_ROWS=ROWS (the own rows of a band of the band,
 fused and split variants; MODE alone leaves it unset, the kernels' own choice), MODE:ROWS:FILL_ROWS also
-PSEUDOSTEREO_CUDA_FILL_ROWS=FILL_ROWS (the split forward's fill bands; ROWS may be empty: split::4). bench_render.py stays the benchmark
-against the reference; this is the tool that sets auto's thresholds.
+PSEUDOSTEREO_CUDA_FILL_ROWS=FILL_ROWS (the split forward's fill bands; ROWS may be empty: split::4).
+bench_render.py stays the benchmark against the reference; this is the tool that sets auto's thresholds.
 """
 from __future__ import annotations
 

@@ -671,11 +671,17 @@ def test_cuda_fill_mode_unknown_is_an_error(monkeypatch):
         pytest.skip("no CUDA device")
     image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "tiles")
-    with pytest.raises(RuntimeError,
-                       match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, band, fused or split"):
+    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL must be auto, pixel, bits, tile, group, term, "
+                                           "band, fused or split"):
         kernel(image, disp, 1.0, 4)
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "band")
     for rows in ("0", "257", "8x"):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_BAND_ROWS", rows)
         with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_BAND_ROWS must be an integer from 1 to 256"):
+            kernel(image, disp, 1.0, 4)
+    monkeypatch.delenv("PSEUDOSTEREO_CUDA_BAND_ROWS")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "split")
+    for rows in ("0", "257", "8x"):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_ROWS", rows)
+        with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL_ROWS must be an integer from 1 to 256"):
             kernel(image, disp, 1.0, 4)
