@@ -522,7 +522,7 @@ def test_cuda_band_rows_are_bitwise_group(case, rows, mode, monkeypatch):
 @pytest.mark.parametrize("case", [0, 3, 6, 7, 12, 13])
 def test_cuda_split_rows_are_bitwise_group(case, rows, fill_rows, monkeypatch):
     """The split forward with its splat's and its fill's bands of different heights (PSEUDOSTEREO_CUDA_BAND_ROWS,
-    PSEUDOSTEREO_CUDA_FILL_ROWS) equals group bitwise, and runs as its two launches."""
+    PSEUDOSTEREO_CUDA_FILL_ROWS) equals group bitwise (its launches: test_cuda_fill_split_is_two_launches_...)."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_BAND_ROWS", rows)
@@ -645,16 +645,15 @@ def test_cuda_fill_fused_is_one_launch_within_its_range(monkeypatch):
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "fused")
-    kernel_names = pseudostereo_kernel_names
     for (b, h, w), fill_iters, fwd_fused, bwd_fused in (((8, 1024, 64), 4, True, True),
                                                         ((2, 64, 96), 16, False, False),
                                                         ((1, 7, 16384), 4, False, False)):
         image, disp = random_render_inputs(b, 3, h, w, seed=b, device="cuda")
         out = kernel(image, disp, 1.0, fill_iters)
         g, gd = torch.rand_like(image), torch.rand_like(disp)
-        fwd = kernel_names(lambda: kernel(image, disp, 1.0, fill_iters))
-        bwd = kernel_names(lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0,
-                                                                         fill_iters))
+        fwd = pseudostereo_kernel_names(lambda: kernel(image, disp, 1.0, fill_iters))
+        bwd = pseudostereo_kernel_names(
+            lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, fill_iters))
         if fwd_fused:
             assert len(fwd) == 1 and "render_fused_kernel" in fwd[0], fwd
         else:
