@@ -123,14 +123,25 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       const img_acc* const at = &term_at(sterm, C, c0, y, x);
       const disp_acc* const at_d = &term_at(sterm_d, 1, 0, y, x);
       const int64_t row_stride = C * W;
+      // every neighbour's loads first, then the sums in neighbour order (as the forward's fused_passes: with the
+      // loads and adds of a neighbour in one branch, each neighbour's loads waited for the previous one's)
+      img_acc v[8][kFusedPlaneBatch];
+      disp_acc vd[8];
+      PS_UNROLL
+      for (int i = 0; i < 8; ++i) {
+        const bool on = (m >> i) & 1u;
+        const img_acc* const t = at + (nb_dy(i) * row_stride + nb_dx(i));
+        PS_UNROLL
+        for (int p = 0; p < kFusedPlaneBatch; ++p) v[i][p] = on && c0 + p < C ? t[p * W] : img_acc(0);
+        vd[i] = on && c0 == 0 ? at_d[nb_dy(i) * W + nb_dx(i)] : disp_acc(0);
+      }
       PS_UNROLL
       for (int i = 0; i < 8; ++i) {
         if (!((m >> i) & 1u)) continue;
-        const img_acc* const t = at + (nb_dy(i) * row_stride + nb_dx(i));
         PS_UNROLL
         for (int p = 0; p < kFusedPlaneBatch; ++p)
-          if (c0 + p < C) sum[p] += t[p * W];
-        if (c0 == 0) sum_d += at_d[nb_dy(i) * W + nb_dx(i)];
+          if (c0 + p < C) sum[p] += v[i][p];
+        if (c0 == 0) sum_d += vd[i];
       }
     };
     // counts[k]: level k's list (k <= kFusedMaxFill); counts[kFusedMaxFill + 1]: the gather's deferred pixels

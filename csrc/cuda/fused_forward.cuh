@@ -55,8 +55,9 @@ constexpr int64_t kFusedMaxWidth = 65535;
 // slower than 3 on the H100 (2026-12-21).
 constexpr int kFusedThreads = 256;
 constexpr int kFusedForwardBlocks = 2;
-// The split fill (render_split_fill_kernel) holds no splat: 3 blocks an SM by registers (80 a thread).
-constexpr int kSplitFillBlocks = 3;
+// The split fill (render_split_fill_kernel): 2 blocks an SM by registers (128 a thread; at 3, 80 a thread, it
+// spilled 52 bytes).
+constexpr int kSplitFillBlocks = 2;
 constexpr uint16_t kFusedNoSource = 0xffffu;
 // the columns a lane handles at once: kFusedSplatBatch in the backward's landed masks and gather
 // (render_fused_backward_kernel); in the forward's splat (step 1), kFusedForwardKeyBatch for the disparities'
@@ -357,6 +358,23 @@ __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, co
             if (band.dist(yy) != 0) in_scratch |= 1u << ry;
           }
         }
+        // every neighbour's loads first, then the sums in neighbour order: with a neighbour's loads and adds in
+        // one branch (a neighbour absent from m skipped), each add waited for its loads before the next
+        // neighbour's were issued, so a hole paid one dependent round trip per neighbour
+        img_t v[8][kFusedPlaneBatch];
+        disp_t vd[8];
+        PS_UNROLL
+        for (int i = 0; i < 8; ++i) {
+          const bool on = (m >> i) & 1u;
+          const int ry = nb_dy(i) + 1;
+          const int64_t xx = x + nb_dx(i);
+          const int64_t col =
+              on && ((via_winner >> ry) & 1u) ? static_cast<int64_t>(winner_row(y + ry - 1)[xx]) : xx;
+          const int64_t stride = (in_scratch >> ry) & 1u ? W : HW;
+          PS_UNROLL
+          for (int p = 0; p < kFusedPlaneBatch; ++p) v[i][p] = on && c0 + p < C ? irow[ry][col + p * stride] : img_t(0);
+          vd[i] = on && c0 == 0 ? drow[ry][col] : disp_t(0);
+        }
         img_acc s[kFusedPlaneBatch];
         PS_UNROLL
         for (int p = 0; p < kFusedPlaneBatch; ++p) s[p] = img_acc(0);
@@ -364,14 +382,10 @@ __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, co
         PS_UNROLL
         for (int i = 0; i < 8; ++i) {
           if (!((m >> i) & 1u)) continue;
-          const int ry = nb_dy(i) + 1;
-          const int64_t xx = x + nb_dx(i);
-          const int64_t col = (via_winner >> ry) & 1u ? static_cast<int64_t>(winner_row(y + ry - 1)[xx]) : xx;
-          const int64_t stride = (in_scratch >> ry) & 1u ? W : HW;
           PS_UNROLL
           for (int p = 0; p < kFusedPlaneBatch; ++p)
-            if (c0 + p < C) s[p] += static_cast<img_acc>(irow[ry][col + p * stride]);
-          if (c0 == 0) sd += static_cast<disp_acc>(drow[ry][col]);
+            if (c0 + p < C) s[p] += static_cast<img_acc>(v[i][p]);
+          if (c0 == 0) sd += static_cast<disp_acc>(vd[i]);
         }
         PS_UNROLL
         for (int p = 0; p < kFusedPlaneBatch; ++p)
