@@ -75,10 +75,11 @@ def harness(tmp_path_factory):
 
 @pytest.mark.parametrize("setting", [None, "", "auto"])
 def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
-    """The CUDA default, auto (launch.cuh's own function, compiled for the host): the forward picks fused for
-    fill_iters <= 8 at W <= 640 from 1024 to 8192 rows (B * H) and at W <= 2048 from 1500 to 4096 rows, else term
-    from kAutoTermRowsForward = 8192 rows and pixel below; the backward picks fused for fill_iters <= 8 at
-    W <= 2048, else term from kAutoTermRowsBackward = 1536 rows and pixel below."""
+    """The CUDA default, auto (launch.cuh's own function, compiled for the host): the forward picks split for
+    2 <= fill_iters <= 8 at W <= 2048 up to 8192 rows (B * H; at W <= 640 below 1024 rows from 4), else fused for fill_iters <= 8 at W <= 640 from 1024
+    to 8192 rows and at W <= 2048 from 1500 to 4096 rows, else term from kAutoTermRowsForward = 8192 rows and pixel
+    below; the backward picks fused for fill_iters <= 8 at W <= 2048, else term from kAutoTermRowsBackward = 1536
+    rows and pixel below."""
     if setting is None:
         monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL", raising=False)
     else:
@@ -86,13 +87,19 @@ def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
     for rows, fwd in ((1, "pixel"), (750, "pixel"), (8191, "pixel"), (8192, "term"), (1 << 40, "term")):
         for w, f in ((2049, 4), (4096, 8), (8192, 16), (1242, 9)):
             assert harness.fill_mode(rows, w, f, False) == fwd, (rows, w, f)
-    for rows, w, f, fwd in ((1, 64, 4, "pixel"), (1023, 512, 4, "pixel"), (1024, 512, 4, "fused"),
-                            (2048, 512, 4, "fused"), (4096, 512, 4, "fused"), (8192, 640, 8, "fused"),
-                            (8192, 512, 0, "fused"), (8193, 512, 4, "term"), (4096, 512, 9, "pixel"),
-                            (8192, 512, 16, "term"), (1499, 1242, 4, "pixel"), (1500, 1242, 4, "fused"),
-                            (3000, 1280, 8, "fused"), (4096, 2048, 4, "fused"), (4097, 1242, 4, "pixel"),
-                            (1500, 641, 0, "fused"), (1499, 641, 4, "pixel"), (1500, 2049, 4, "pixel"),
-                            (2048, 2048, 8, "fused"), (16384, 2048, 4, "term"), (1 << 40, 64, 4, "term")):
+    for rows, w, f, fwd in ((1, 64, 4, "split"), (1023, 512, 4, "split"), (2048, 512, 2, "split"),
+                            (4096, 512, 4, "split"), (8192, 640, 8, "split"), (8192, 2048, 3, "split"),
+                            (750, 1242, 4, "split"), (1, 2048, 8, "split"), (8193, 512, 4, "term"),
+                            (8193, 512, 2, "term"), (16384, 2048, 4, "term"), (1 << 40, 64, 4, "term"),
+                            (4096, 512, 9, "pixel"), (8192, 512, 16, "term"), (1500, 2049, 4, "pixel"),
+                            # narrow small batches below 4 passes: the old choice (pixel)
+                            (1023, 640, 2, "pixel"), (256, 512, 3, "pixel"), (256, 512, 4, "split"),
+                            (1024, 512, 2, "split"), (1023, 641, 2, "split"), (750, 1242, 3, "split"),
+                            # fill_iters 0 and 1: fused's ranges
+                            (8192, 512, 0, "fused"), (1500, 641, 0, "fused"), (1023, 512, 1, "pixel"),
+                            (1024, 512, 1, "fused"), (8192, 640, 1, "fused"), (8193, 512, 1, "term"),
+                            (1499, 1242, 1, "pixel"), (1500, 1242, 1, "fused"), (4096, 2048, 1, "fused"),
+                            (4097, 1242, 1, "pixel"), (1499, 641, 1, "pixel"), (1500, 2049, 1, "pixel")):
         assert harness.fill_mode(rows, w, f, False) == fwd, (rows, w, f)
     for rows, w, f, bwd in ((1, 512, 4, "fused"), (2048, 512, 4, "fused"), (8192, 640, 8, "fused"),
                             (8192, 512, 0, "fused"), (8193, 512, 4, "fused"), (1535, 641, 4, "fused"),

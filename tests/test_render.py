@@ -551,10 +551,11 @@ def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
 @pytest.mark.cuda
 @pytest.mark.parametrize("setting", [None, "auto"])
 def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
-    """auto, the default (csrc/cuda/launch.cuh): the forward runs the one fused launch for fill_iters <= 8 at
-    W <= 640 from 1024 to 8192 rows (B * H) and at W <= 2048 from 1500 to 4096 rows, else term's kernels from
-    8192 rows and pixel's below; the backward runs the one fused launch for fill_iters <= 8 at W <= 2048, else
-    term's kernels from 1536 rows and pixel's below."""
+    """auto, the default (csrc/cuda/launch.cuh): the forward runs the split forward's two launches for 2 <=
+    fill_iters <= 8 at W <= 2048 up to 8192 rows (B * H; at W <= 640 below 1024 rows from 4), else the one fused launch for fill_iters <= 8 at W <= 640
+    from 1024 to 8192 rows and at W <= 2048 from 1500 to 4096 rows, else term's kernels from 8192 rows and pixel's
+    below; the backward runs the one fused launch for fill_iters <= 8 at W <= 2048, else term's kernels from 1536
+    rows and pixel's below."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     from torch.profiler import ProfilerActivity, profile
@@ -570,19 +571,20 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
             torch.cuda.synchronize()
         return " ".join(ev.name for ev in prof.events() if ev.device_type == torch.autograd.DeviceType.CUDA)
 
-    for (b, h, w), fill_iters, fwd_kind, bwd_kind in (((1, 1000, 64), 4, "pixel", "fused"),
-                                                      ((1, 1024, 64), 4, "fused", "fused"),
-                                                      ((1, 1536, 64), 4, "fused", "fused"),
-                                                      ((4, 1024, 64), 4, "fused", "fused"),
-                                                      ((8, 1024, 64), 4, "fused", "fused"),
+    for (b, h, w), fill_iters, fwd_kind, bwd_kind in (((1, 1000, 64), 4, "split", "fused"),
+                                                      ((1, 1000, 64), 3, "pixel", "fused"),
+                                                      ((1, 1000, 1024), 2, "split", "fused"),
+                                                      ((8, 1024, 64), 4, "split", "fused"),
+                                                      ((8, 1024, 64), 2, "split", "fused"),
                                                       ((8, 1024, 64), 16, "term", "term"),
                                                       ((9, 1024, 64), 4, "term", "fused"),
-                                                      ((8, 512, 1024), 4, "fused", "fused"),
-                                                      ((1, 1024, 1024), 4, "pixel", "fused"),
-                                                      ((2, 1024, 1024), 4, "fused", "fused"),
-                                                      ((3, 1024, 1024), 4, "fused", "fused"),
-                                                      ((5, 1024, 1024), 4, "pixel", "fused"),
-                                                      ((1, 64, 2048), 4, "pixel", "fused"),
+                                                      ((5, 1024, 1024), 8, "split", "fused"),
+                                                      ((1, 64, 2048), 4, "split", "fused"),
+                                                      ((1, 1000, 64), 1, "pixel", "fused"),
+                                                      ((1, 1024, 64), 1, "fused", "fused"),
+                                                      ((8, 1024, 64), 1, "fused", "fused"),
+                                                      ((2, 1024, 1024), 1, "fused", "fused"),
+                                                      ((5, 1024, 1024), 1, "pixel", "fused"),
                                                       ((1, 64, 2049), 4, "pixel", "pixel"),
                                                       ((1, 2048, 2049), 4, "pixel", "term"),
                                                       ((1, 256, 64), 16, "pixel", "pixel")):
@@ -595,7 +597,8 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
         shape = (b, h, w, fill_iters)
         assert ("fill_list_levels_kernel" in fwd) == (fwd_kind == "term"), (shape, fwd)
         assert ("fill_pixel_pass_kernel" in fwd) == (fwd_kind == "pixel"), (shape, fwd)
-        assert ("render_fused_kernel" in fwd) == (fwd_kind == "fused"), (shape, fwd)
+        assert ("render_fused_kernel" in fwd) == (fwd_kind in ("fused", "split")), (shape, fwd)
+        assert ("render_split_fill_kernel" in fwd) == (fwd_kind == "split"), (shape, fwd)
         assert ("render_fused_backward_kernel" in bwd) == (bwd_kind == "fused"), (shape, bwd)
         assert ("fill_backward_term_list_kernel" in bwd) == (bwd_kind == "term"), (shape, bwd)
         assert ("::fill_backward_kernel<" in bwd) == (bwd_kind == "pixel"), (shape, bwd)

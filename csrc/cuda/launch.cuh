@@ -30,7 +30,9 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 
 // PSEUDOSTEREO_CUDA_FILL selects the hole-filling kernels; all compute the same bits (tests/test_render.py):
 //   auto (default, also when unset): per direction, the variant measured fastest for the batch's shape
-//          (cuda_fill_mode below): the forward fused for fill_iters <= kAutoFusedMaxFill at W <=
+//          (cuda_fill_mode below): the forward split for kAutoSplitMinFill <= fill_iters <= kAutoFusedMaxFill at
+//          W <= kAutoSplitWidth up to kAutoSplitRows rows (narrow small batches from kAutoSplitNarrowFill passes),
+//          else fused for fill_iters <= kAutoFusedMaxFill at W <=
 //          kAutoFusedNarrowWidth from kAutoFusedForwardRows to kAutoFusedNarrowRows rows and at W <=
 //          kAutoFusedWideWidth from kAutoFusedForwardWideRows to kAutoFusedWideRows rows, else term where
 //          B * H reaches kAutoTermRowsForward, pixel below; the backward fused for fill_iters <=
@@ -56,8 +58,9 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //   split: the forward in two launches: the fused splat alone on bands without halo rows, writing every row's
 //          values and landed mask, then the fused forward's levels and passes, a block per band that reads its rows'
 //          landed masks where fused splats its halo rows again (fused_forward.cuh, render_split_fill_kernel), for
-//          fill_iters <= 8 and W <= 65535 (else as fused); the backward runs fused's. PSEUDOSTEREO_CUDA_BAND_ROWS
-//          sets the splat's band rows, PSEUDOSTEREO_CUDA_FILL_ROWS the fill's (default: fused_band_rows's choice).
+//          fill_iters <= 8 and W <= 65535 (else as fused; auto's forward where it was measured fastest, above);
+//          the backward runs fused's. PSEUDOSTEREO_CUDA_BAND_ROWS sets the splat's band rows,
+//          PSEUDOSTEREO_CUDA_FILL_ROWS the fill's (default: fused_band_rows's choice).
 // The forward and the backward choose on their own: the backward reads only the hole and valid masks, so any
 // forward pairs with any backward. Timings per variant and shape: docs/benchmarks.md. Read at every call, so
 // tests and benchmarks can switch it.
@@ -91,6 +94,20 @@ constexpr int64_t kAutoFusedForwardRows = 1024;
 constexpr int64_t kAutoFusedWideWidth = 2048;
 constexpr int64_t kAutoFusedForwardWideRows = 1500;
 constexpr int64_t kAutoFusedWideRows = 4096;
+// auto's range for the split forward, from the H200 sweep of 2026-12-24 on a0a381d's kernels (docs/benchmarks.md,
+// "auto takes the split forward", sweep_fill.py's 12 shapes, 3 rounds): at fill_iters 4 split was the fastest at
+// every shape of W <= 2048 up to 8192 rows, at 0.82-0.98x auto's time then (2x3x375x1242: 44.2 against pixel's
+// 54.7 us; 8x3x256x512: 33.7 against fused's 35.2; 1x3x256x512: 24.0 against pixel's 24.5; 16x3x256x512 55.0
+// against 54.9, a tie), not at 16384 rows (16x3x1024x2048: 1.11 ms against term's 0.885); at fill_iters 8 the
+// fastest at all 6 such shapes (0.71-0.90x), not at 16384 rows (1.67 against term's 1.17 ms); at fill_iters 1
+// slower than fused or pixel at 5 of 7 (its second launch costs more than one pass). At fill_iters 2 and 3 (6 shapes)
+// it was the fastest or within 3 % of it, 0.90x fused's time at 4x3x1024x2048, except at 1x3x256x512, where pixel
+// took 0.88-0.94x its time: narrow rows (W <= kAutoFusedNarrowWidth) below kAutoFusedForwardRows rows keep the old
+// choice below kAutoSplitNarrowFill passes (at 4, 24.0 against pixel's 24.3 us; at 8, 37.4 against 41.7).
+constexpr int kAutoSplitMinFill = 2;
+constexpr int kAutoSplitNarrowFill = 4;
+constexpr int64_t kAutoSplitWidth = 2048;
+constexpr int64_t kAutoSplitRows = 8192;
 
 // auto's choice among the per-pass variants: also what an auto fused forward or backward falls back to where its
 // band does not fit in a block's shared memory (GPUs with less of it than an H100's).
@@ -107,6 +124,10 @@ inline FillMode cuda_fill_mode(int64_t rows, int64_t W, int F, bool backward) {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL");
   if (cuda_fill_is_auto(v)) {
     if (backward && F <= kAutoFusedMaxFill && W <= kAutoFusedBackwardWidth) return FillMode::kFused;
+    if (!backward && F >= kAutoSplitMinFill && F <= kAutoFusedMaxFill && W <= kAutoSplitWidth &&
+        rows <= kAutoSplitRows &&
+        !(F < kAutoSplitNarrowFill && W <= kAutoFusedNarrowWidth && rows < kAutoFusedForwardRows))
+      return FillMode::kSplit;
     if (!backward && F <= kAutoFusedMaxFill &&
         ((W <= kAutoFusedNarrowWidth && rows >= kAutoFusedForwardRows && rows <= kAutoFusedNarrowRows) ||
          (W <= kAutoFusedWideWidth && rows >= kAutoFusedForwardWideRows && rows <= kAutoFusedWideRows)))
