@@ -76,10 +76,10 @@ def harness(tmp_path_factory):
 @pytest.mark.parametrize("setting", [None, "", "auto"])
 def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
     """The CUDA default, auto (launch.cuh's own function, compiled for the host): the forward picks split for
-    2 <= fill_iters <= 8 at W <= 2048 up to 8192 rows (B * H; at W <= 640 below 1024 rows from 4), else fused for fill_iters <= 8 at W <= 640 from 1024
-    to 8192 rows and at W <= 2048 from 1500 to 4096 rows, else term from kAutoTermRowsForward = 8192 rows and pixel
-    below; the backward picks fused for fill_iters <= 8 at W <= 2048, else term from kAutoTermRowsBackward = 1536
-    rows and pixel below."""
+    2 <= fill_iters <= 8 at W <= 2048 up to 8192 rows (B * H; at W <= 640 below 1024 rows from 4), else fused for
+    fill_iters <= 8 at W <= 640 from 1024 to 8192 rows and at W <= 2048 from 1500 to 4096 rows, else term from
+    kAutoTermRowsForward = 8192 rows and pixel below; the backward picks fused for fill_iters <= 8 at W <= 2048,
+    else term from kAutoTermRowsBackward = 1536 rows and pixel below."""
     if setting is None:
         monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL", raising=False)
     else:

@@ -552,10 +552,10 @@ def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
 @pytest.mark.parametrize("setting", [None, "auto"])
 def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
     """auto, the default (csrc/cuda/launch.cuh): the forward runs the split forward's two launches for 2 <=
-    fill_iters <= 8 at W <= 2048 up to 8192 rows (B * H; at W <= 640 below 1024 rows from 4), else the one fused launch for fill_iters <= 8 at W <= 640
-    from 1024 to 8192 rows and at W <= 2048 from 1500 to 4096 rows, else term's kernels from 8192 rows and pixel's
-    below; the backward runs the one fused launch for fill_iters <= 8 at W <= 2048, else term's kernels from 1536
-    rows and pixel's below."""
+    fill_iters <= 8 at W <= 2048 up to 8192 rows (B * H; at W <= 640 below 1024 rows from 4), else the one fused
+    launch for fill_iters <= 8 at W <= 640 from 1024 to 8192 rows and at W <= 2048 from 1500 to 4096 rows, else
+    term's kernels from 8192 rows and pixel's below; the backward runs the one fused launch for fill_iters <= 8 at
+    W <= 2048, else term's kernels from 1536 rows and pixel's below."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     from torch.profiler import ProfilerActivity, profile
