@@ -5,8 +5,9 @@ inputs (bench_render.py's random_render_inputs, seeds 0 ..).
 
     python benchmarks/hole_levels.py [--shape 8 3 256 512] [--fill-iters 4] [--rows 8] [--sets 2]
 
-A pixel's level is its distance in the 8-neighbour grid (Chebyshev distance) to the nearest landed pixel: 0 for a
-landed pixel, k for the pixel that pass k fills, beyond fill_iters for the fallback. Prints the share of the pixels
+A pixel's level (pseudostereo.reference.fill_levels) is its distance in the 8-neighbour grid (Chebyshev distance)
+to the nearest landed pixel: 0 for a landed pixel, k for the pixel that pass k fills, beyond fill_iters for the
+fallback. Prints the share of the pixels
 at each level and, per level and direction, the median and the largest count over the bands. A band's list much
 shorter than a block's threads (kFusedThreads, 256) is a chain of dependent steps a pass, not a stream of work.
 Runs on the CPU in seconds.
@@ -19,22 +20,11 @@ import sys
 from pathlib import Path
 
 import torch
-import torch.nn.functional as nnf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import pseudostereo  # noqa: E402,F401
+from pseudostereo.reference import fill_levels  # noqa: E402
 from pseudostereo.testing import random_render_inputs  # noqa: E402
-
-
-def pixel_levels(hole: torch.Tensor, fill_iters: int) -> torch.Tensor:
-    """[B, H, W] int64 levels from a [B, H, W] bool hole mask: 0 where landed, k <= fill_iters where the nearest
-    landed pixel is k pixels away in the 8-neighbour grid, fill_iters + 1 beyond."""
-    landed = (~hole).float()[:, None]
-    level = torch.full(hole.shape, fill_iters + 1, dtype=torch.int64)
-    for k in range(fill_iters, -1, -1):  # D_k: the landed pixels dilated by the square of side 2k + 1
-        within = nnf.max_pool2d(landed, 2 * k + 1, 1, k)[:, 0] > 0 if k > 0 else landed[:, 0] > 0
-        level[within] = k
-    return level
 
 
 def band_counts(level: torch.Tensor, fill_iters: int, rows: int, backward: bool) -> list[list[int]]:
@@ -69,8 +59,8 @@ def main(argv=None):
     per_set = []
     for s in range(args.sets):
         image, disp = random_render_inputs(b, c, h, w, seed=s)
-        hole = torch.ops.pseudostereo.render(image, disp, 1.0, F)[2][:, 0]
-        level = pixel_levels(hole, F)
+        hole = torch.ops.pseudostereo.render(image, disp, 1.0, F)[2]
+        level = fill_levels(hole, F)[:, 0]
         shares = [(level == k).double().mean().item() for k in range(F + 2)]
         print(f"| {s} | " + " | ".join(f"{100 * v:.2f} %" for v in shares) + " |")
         per_set.append(level)

@@ -1,4 +1,5 @@
-"""benchmarks/hole_levels.py: the fill levels and the bands' list lengths it reports, against the definitions."""
+"""benchmarks/hole_levels.py: the fill levels it reads (pseudostereo.reference.fill_levels) and the bands' list
+lengths it reports, against the definitions."""
 from __future__ import annotations
 
 import sys
@@ -6,6 +7,8 @@ from pathlib import Path
 
 import pytest
 import torch
+
+from pseudostereo.reference import fill_levels
 
 ROOT = Path(__file__).resolve().parents[1]
 if not (ROOT / "benchmarks" / "hole_levels.py").is_file():
@@ -36,7 +39,8 @@ def test_pixel_levels_are_chebyshev_distances(seed):
     hole = torch.rand(2, 9, 13, generator=g) < (0.3 + 0.2 * seed)
     hole[1] = True  # an image without a landed pixel: everything beyond
     for fill_iters in (1, 3):
-        torch.testing.assert_close(hole_levels.pixel_levels(hole, fill_iters), brute_levels(hole, fill_iters))
+        got = fill_levels(hole[:, None], fill_iters)[:, 0].to(torch.int64)
+        torch.testing.assert_close(got, brute_levels(hole, fill_iters))
 
 
 def test_band_counts_reach_by_direction():
