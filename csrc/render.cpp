@@ -1,5 +1,7 @@
 // Schema of the pseudostereo ops (the one place they are defined) and the stub Python module `_C`.
 //
+// render / render_backward: csrc/{cpu,cuda}/render*; soft_argmin_upsample(_backward): csrc/{cpu,cuda}/regression*.
+//
 // Importing pseudostereo._C loads this library, whose static initialisers register the schemas below and
 // the CPU / CUDA kernels (csrc/cpu/render_kernel.cpp, csrc/cuda/render_kernel.cu). The fake kernels and the
 // autograd formula are registered from Python (pseudostereo/ops.py).
@@ -25,4 +27,9 @@ TORCH_LIBRARY(pseudostereo, m) {
   m.def(
       "render_backward(Tensor grad_rendered, Tensor grad_rendered_disparity, Tensor disparity, Tensor hole, "
       "Tensor valid, float baseline, int fill_iters) -> (Tensor grad_image, Tensor grad_disparity)");
+  // cost [B,d,h,w] floating -> [B,1,H,W] (float32, float64 for float64 cost): trilinear upsampling to
+  // [B,depth,H,W] (align_corners=False) and the soft-argmin over the depth planes, the volume never stored.
+  m.def("soft_argmin_upsample(Tensor cost, int depth, int height, int width) -> Tensor");
+  // Gradient of soft_argmin_upsample with respect to cost (in cost's dtype).
+  m.def("soft_argmin_upsample_backward(Tensor grad, Tensor cost, int depth) -> Tensor");
 }

@@ -2,7 +2,7 @@
 
 ``import pseudostereo`` loads the compiled op ``torch.ops.pseudostereo.render``.
 """
-from .ops import HAS_EXTENSION, RenderOutput, render
+from .ops import HAS_EXTENSION, RenderOutput, render, soft_argmin_upsample
 
 __version__ = "0.1.0"
-__all__ = ["render", "RenderOutput", "HAS_EXTENSION", "__version__"]
+__all__ = ["render", "RenderOutput", "soft_argmin_upsample", "HAS_EXTENSION", "__version__"]

@@ -19,7 +19,14 @@ import torch
 
 from . import reference
 
-__all__ = ["render", "RenderOutput", "HAS_EXTENSION", "EXTENSION_ERROR", "extension_has_cuda"]
+__all__ = [
+    "render",
+    "RenderOutput",
+    "soft_argmin_upsample",
+    "HAS_EXTENSION",
+    "EXTENSION_ERROR",
+    "extension_has_cuda",
+]
 
 try:
     from . import _C  # noqa: F401  (importing registers the ops with the dispatcher)
@@ -96,6 +103,28 @@ if HAS_EXTENSION:
 
     torch.library.register_autograd("pseudostereo::render", _backward, setup_context=_setup_context)
 
+    @torch.library.register_fake("pseudostereo::soft_argmin_upsample")
+    def _soft_argmin_upsample_fake(cost, depth, height, width):
+        dtype = torch.float64 if cost.dtype == torch.float64 else torch.float32
+        return cost.new_empty((cost.shape[0], 1, height, width), dtype=dtype)
+
+    @torch.library.register_fake("pseudostereo::soft_argmin_upsample_backward")
+    def _soft_argmin_upsample_backward_fake(grad, cost, depth):
+        return cost.new_empty(cost.shape)
+
+    def _sau_setup_context(ctx, inputs, output):
+        cost, depth, _height, _width = inputs
+        ctx.save_for_backward(cost)
+        ctx.depth = depth
+
+    def _sau_backward(ctx, grad):
+        (cost,) = ctx.saved_tensors
+        return torch.ops.pseudostereo.soft_argmin_upsample_backward(grad, cost, ctx.depth), None, None, None
+
+    torch.library.register_autograd(
+        "pseudostereo::soft_argmin_upsample", _sau_backward, setup_context=_sau_setup_context
+    )
+
 
 _warned = False
 
@@ -135,3 +164,29 @@ def render(
         )
         _warned = True
     return RenderOutput(*reference.render(image, disparity, float(baseline), int(fill_iters)))
+
+
+def soft_argmin_upsample(cost: torch.Tensor, depth: int, height: int, width: int) -> torch.Tensor:
+    """Soft-argmin disparity of a low-resolution cost volume upsampled trilinearly, without storing the volume.
+
+    Args:
+        cost: [B, d, h, w] floating logits over d disparity planes (e.g. PSMNet's 1/4-resolution cost).
+        depth, height, width: the upsampled size [depth, height, width] (``align_corners=False``, as
+            ``F.interpolate(mode="trilinear")``); plane i is disparity i.
+
+    Returns:
+        [B, 1, height, width], ``sum_i i * softmax_i`` over the depth planes; float32 (float64 for float64
+        cost), computed in that precision whatever the cost's dtype. Differentiable with respect to ``cost``
+        (a deterministic backward). Where the extension is missing, or the tensor is on a device it has no
+        kernel for, this is :func:`pseudostereo.reference.soft_argmin_upsample` (same values and gradients,
+        with the full-resolution volume in memory).
+    """
+    reference.check_soft_argmin_upsample_args(cost, depth, height, width)
+    if soft_argmin_upsample_compiled(cost.device):
+        return torch.ops.pseudostereo.soft_argmin_upsample(cost, depth, height, width)
+    return reference.soft_argmin_upsample(cost, depth, height, width)
+
+
+def soft_argmin_upsample_compiled(device: torch.device) -> bool:
+    """True when :func:`soft_argmin_upsample` runs the compiled kernel for tensors on ``device``."""
+    return HAS_EXTENSION and (device.type == "cpu" or (device.type == "cuda" and _HAS_CUDA_KERNEL))

@@ -1,4 +1,4 @@
-"""Pure-PyTorch reference of the render op.
+"""Pure-PyTorch references of the render op and of the fused soft-argmin upsampling.
 
 This is the specification in code: the test oracle for the C++/CUDA kernels and the fallback where the
 extension is not built. It runs on any device and is differentiable through ordinary autograd (gather and
@@ -21,7 +21,14 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["render", "target_columns", "fill_levels", "check_render_args"]
+__all__ = [
+    "render",
+    "target_columns",
+    "fill_levels",
+    "check_render_args",
+    "soft_argmin_upsample",
+    "check_soft_argmin_upsample_args",
+]
 
 _LOW32 = (1 << 32) - 1
 
@@ -176,3 +183,37 @@ def render(image: torch.Tensor, disparity: torch.Tensor, baseline: float = 1.0, 
         rendered = _fill(rendered, hole, image, fill_iters)
     rdisp = _fill(rdisp, hole, disparity, fill_iters)
     return rendered.contiguous(), rdisp.contiguous(), hole, valid
+
+
+def check_soft_argmin_upsample_args(cost, depth, height, width) -> None:
+    """The argument checks of :func:`soft_argmin_upsample` (the compiled op makes the same)."""
+    if not isinstance(cost, torch.Tensor):
+        raise TypeError(f"cost must be a torch.Tensor, got {type(cost).__name__}")
+    if cost.dim() != 4:
+        raise ValueError(f"cost must have shape [B, d, h, w], got {tuple(cost.shape)}")
+    if not cost.is_floating_point():
+        raise TypeError(f"cost must be a floating tensor, got {cost.dtype}")
+    for name, v in (("depth", depth), ("height", height), ("width", width)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+    if cost.shape[0] and min(cost.shape[1:]) < 1:
+        raise ValueError(f"cost must have at least one plane, row and column, got {tuple(cost.shape)}")
+
+
+def soft_argmin_upsample(cost: torch.Tensor, depth: int, height: int, width: int) -> torch.Tensor:
+    """Soft-argmin of a cost volume upsampled trilinearly: the reference of ``pseudostereo.soft_argmin_upsample``.
+
+    ``cost`` [B, d, h, w] (logits over d disparity planes at low resolution) is upsampled to
+    [B, depth, height, width] with ``F.interpolate(mode="trilinear", align_corners=False)`` in float32 (float64
+    for float64 cost); the result is ``sum_i i * softmax_i`` over the ``depth`` planes, [B, 1, height, width],
+    float32 (float64 for float64 cost). This stores the full-resolution volume; the compiled op does not.
+    """
+    check_soft_argmin_upsample_args(cost, depth, height, width)
+    acc = torch.float64 if cost.dtype == torch.float64 else torch.float32
+    b = cost.shape[0]
+    if b == 0:
+        return cost.new_empty((0, 1, height, width), dtype=acc)
+    up = F.interpolate(cost.to(acc)[:, None], size=(depth, height, width), mode="trilinear", align_corners=False)
+    prob = torch.softmax(up[:, 0], dim=1)
+    idx = torch.arange(depth, device=cost.device, dtype=acc).view(1, depth, 1, 1)
+    return (prob * idx).sum(dim=1, keepdim=True)
