@@ -6,6 +6,7 @@ import fnmatch
 import pytest
 import torch
 
+from pseudostereo import ops
 from pseudostereo.models import count_parameters, create_model, list_models, load_weights
 
 # Per-variant keyword arguments that keep CPU tests fast (fewer recurrent iterations); patterns match names.
@@ -420,7 +421,7 @@ def test_psmnet_lean_regression_is_exact_and_keeps_no_full_resolution_volume():
     results = []
     for lean in (False, True):
         torch.manual_seed(0)
-        model = create_model("psmnet", max_disp=64, lean_regression=lean).train()
+        model = create_model("psmnet", max_disp=64, lean_regression=lean, fused_regression=False).train()
         preds = model(left, right)
         sum(p.mean() for p in preds).backward()
         grads = {n: p.grad.clone() for n, p in model.named_parameters()}
@@ -432,5 +433,29 @@ def test_psmnet_lean_regression_is_exact_and_keeps_no_full_resolution_volume():
         torch.testing.assert_close(g1[n], g0[n], rtol=0, atol=0, msg=n)
     # the dense path keeps three [B, D, H, W] float32 probability volumes for backward; the lean one keeps
     # none, only the three 1/4-resolution costs they come from (1/64 of a volume each)
+    volume = b * 64 * h * w * 4
+    assert s0 - s1 >= 3 * volume * (1 - 1 / 64), (s0, s1, volume)
+
+
+@pytest.mark.skipif(not ops.HAS_EXTENSION, reason="the fused regression needs the compiled extension")
+def test_psmnet_fused_regression_matches_dense_and_keeps_no_volume():
+    """The default fused op (pseudostereo.soft_argmin_upsample) against the dense F.interpolate + softmax path:
+    the same predictions and parameter gradients up to float32 rounding, and no full-resolution volume saved."""
+    left, right = _pair()
+    results = []
+    for fused in (False, True):
+        torch.manual_seed(0)
+        model = create_model("psmnet", max_disp=64, lean_regression=False, fused_regression=fused).train()
+        preds = model(left, right)
+        sum(p.mean() for p in preds).backward()
+        grads = {n: p.grad.clone() for n, p in model.named_parameters()}
+        results.append(([p.detach() for p in preds], grads, _saved_bytes(model, left, right)))
+    (p0, g0, s0), (p1, g1, s1) = results
+    for a, c in zip(p0, p1):
+        assert c.dtype == torch.float32
+        torch.testing.assert_close(c, a, rtol=0, atol=1e-4)
+    for n in g0:
+        torch.testing.assert_close(g1[n], g0[n], rtol=1e-3, atol=1e-3 * g0[n].abs().max().item() + 1e-12, msg=n)
+    b, _, h, w = left.shape
     volume = b * 64 * h * w * 4
     assert s0 - s1 >= 3 * volume * (1 - 1 / 64), (s0, s1, volume)

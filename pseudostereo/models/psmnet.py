@@ -24,6 +24,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch.utils.checkpoint import checkpoint
 
+from ..ops import soft_argmin_upsample, soft_argmin_upsample_compiled
 from .layers import StereoModel, soft_argmin
 from .registry import register_model
 
@@ -38,6 +39,10 @@ class PSMNetConfig:
     #: probability volumes (0.75 GiB per output at batch 8, 256x512, fp32) are never kept for backward and
     #: only one sample's exists at a time. Same values and gradients; see docs/models.md for the measured saving.
     lean_regression: bool = True
+    #: upsample + soft-argmin in the extension's fused op (:func:`pseudostereo.soft_argmin_upsample`) where it
+    #: is built for the tensor's device: the full-resolution volume is never stored, forward or backward, and
+    #: the backward is deterministic. Without the extension, ``lean_regression`` decides. Same values (float32).
+    fused_regression: bool = True
 
     def __post_init__(self) -> None:
         if self.max_disp < 16 or self.max_disp % 16:
@@ -182,6 +187,8 @@ class PSMNet(StereoModel):
 
     def _regress(self, cost: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         """[B, 1, D/4, h, w] cost -> [B, 1, H, W] disparity (trilinear upsampling, soft-argmin over D)."""
+        if self.config.fused_regression and soft_argmin_upsample_compiled(cost.device):
+            return soft_argmin_upsample(cost[:, 0], self.max_disp, *size)
         if not (self.config.lean_regression and torch.is_grad_enabled() and cost.requires_grad):
             return self._regress_dense(cost, size)
         # Per sample, under checkpoint: autograd keeps only the small 1/4-resolution slice, and backward
