@@ -170,6 +170,35 @@ def test_psmnet_parameter_count_matches_paper():
     assert abs(n - 5.2e6) / 5.2e6 < 0.02, n
 
 
+def test_psmnet_concat_volume_matches_its_definition():
+    """PSMNet.concat_volume against plane-by-plane slicing, as the paper defines the volume: values exact,
+    gradients equal up to summation order (more planes than columns included)."""
+    from pseudostereo.models.psmnet import PSMNet
+
+    def by_planes(fl, fr, num_disp):
+        b, c, h, w = fl.shape
+        vol = fl.new_zeros((b, 2 * c, num_disp, h, w))
+        for d in range(min(num_disp, w)):
+            vol[:, :c, d, :, d:] = fl[..., d:]
+            vol[:, c:, d, :, d:] = fr[..., : w - d]
+        return vol
+
+    g = torch.Generator().manual_seed(0)
+    for b, c, h, w, num_disp in ((2, 8, 5, 20, 12), (1, 3, 2, 5, 9), (1, 2, 3, 7, 1)):
+        fl, fr = torch.randn(b, c, h, w, generator=g), torch.randn(b, c, h, w, generator=g)
+        grad = torch.randn(b, 2 * c, num_disp, h, w, generator=g)
+        results = []
+        for fn in (by_planes, PSMNet.concat_volume):
+            a, r = fl.clone().requires_grad_(), fr.clone().requires_grad_()
+            vol = fn(a, r, num_disp)
+            (vol * grad).sum().backward()
+            results.append((vol.detach(), a.grad, r.grad))
+        (v0, a0, r0), (v1, a1, r1) = results
+        assert torch.equal(v1, v0)
+        torch.testing.assert_close(a1, a0, rtol=1e-6, atol=1e-5)
+        torch.testing.assert_close(r1, r0, rtol=1e-6, atol=1e-5)
+
+
 def test_psmnet_uses_official_key_layout():
     keys = set(create_model("psmnet").state_dict())
     for k in (

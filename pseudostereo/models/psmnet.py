@@ -173,13 +173,19 @@ class PSMNet(StereoModel):
 
     @staticmethod
     def concat_volume(fl: torch.Tensor, fr: torch.Tensor, num_disp: int) -> torch.Tensor:
-        """[B, C, h, w] x 2 -> [B, 2C, num_disp, h, w]: left features and right features shifted by d."""
+        """[B, C, h, w] x 2 -> [B, 2C, num_disp, h, w]: left features and right features shifted by d.
+
+        Plane d holds ``fl[..., x]`` and ``fr[..., x - d]`` at columns x >= d, zeros left of them. Built from a
+        handful of whole-volume kernels (pad, unfold, flip, where, cat) instead of two slice copies per plane:
+        on the H100 that made PSMNet's bf16 channels_last training step 25 % faster (docs/benchmarks.md).
+        """
         b, c, h, w = fl.shape
-        vol = fl.new_zeros((b, 2 * c, num_disp, h, w))
-        for d in range(min(num_disp, w)):
-            vol[:, :c, d, :, d:] = fl[..., d:]
-            vol[:, c:, d, :, d:] = fr[..., : w - d]
-        return vol
+        x = torch.arange(w, device=fl.device)
+        keep = (x >= torch.arange(num_disp, device=fl.device)[:, None])[:, None, :]  # [D, 1, w]
+        left = torch.where(keep, fl[:, :, None], fl.new_zeros(()))
+        # window k of the left-padded right features starts at column k - (D - 1): flipped, plane d = shift d
+        right = F.pad(fr, (num_disp - 1, 0)).unfold(3, w, 1).flip(3).permute(0, 1, 3, 2, 4)
+        return torch.cat([left, right], dim=1)
 
     def _regress_dense(self, cost: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         cost = F.interpolate(cost, size=(self.max_disp, *size), mode="trilinear", align_corners=False)
