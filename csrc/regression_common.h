@@ -119,13 +119,21 @@ struct SoftArgmin {
   PS_HD acc_t weight(acc_t v) const { return v == -INFINITY ? static_cast<acc_t>(0) : ps_exp(v - m); }
 };
 
+// The taps of output index o along an axis (the depth axis, or y / x in the gather): from `table` where the
+// caller precomputed them (the CPU kernels), else computed here (the CUDA kernels).
+template <typename acc_t>
+PS_HD Taps<acc_t> axis_tap(const Taps<acc_t>* table, int64_t o, int64_t d, int64_t D) {
+  return table != nullptr ? table[o] : linear_taps<acc_t>(o, d, D);
+}
+
 // Forward of one output pixel (taps ty, tx): its soft-argmin state over the D upsampled planes.
 template <typename scalar_t, typename acc_t>
 PS_HD SoftArgmin<acc_t> soft_argmin_pixel(const scalar_t* cost, int64_t d, int64_t D, int64_t hw, int64_t w,
-                                          const Taps<acc_t>& ty, const Taps<acc_t>& tx) {
+                                          const Taps<acc_t>& ty, const Taps<acc_t>& tx,
+                                          const Taps<acc_t>* table = nullptr) {
   DepthWalk<scalar_t, acc_t> walk{cost, d, D, hw, w, ty, tx};
   SoftArgmin<acc_t> sa;
-  for (int64_t o = 0; o < D; ++o) sa.add(walk.value(linear_taps<acc_t>(o, d, D)), o);
+  for (int64_t o = 0; o < D; ++o) sa.add(walk.value(axis_tap<acc_t>(table, o, d, D)), o);
   return sa;
 }
 
@@ -134,8 +142,8 @@ PS_HD SoftArgmin<acc_t> soft_argmin_pixel(const scalar_t* cost, int64_t d, int64
 template <typename scalar_t, typename acc_t>
 PS_HD void soft_argmin_pixel_backward(const scalar_t* cost, int64_t d, int64_t D, int64_t hw, int64_t w,
                                       const Taps<acc_t>& ty, const Taps<acc_t>& tx, acc_t g, acc_t* gc,
-                                      int64_t plane_stride) {
-  const SoftArgmin<acc_t> sa = soft_argmin_pixel<scalar_t, acc_t>(cost, d, D, hw, w, ty, tx);
+                                      int64_t plane_stride, const Taps<acc_t>* table = nullptr) {
+  const SoftArgmin<acc_t> sa = soft_argmin_pixel<scalar_t, acc_t>(cost, d, D, hw, w, ty, tx, table);
   const acc_t disp = sa.e / sa.s, gs = g / sa.s;
   DepthWalk<scalar_t, acc_t> walk{cost, d, D, hw, w, ty, tx};
   acc_t a0 = 0, a1 = 0;  // gradients of planes kc and kc + 1
@@ -146,7 +154,7 @@ PS_HD void soft_argmin_pixel_backward(const scalar_t* cost, int64_t d, int64_t D
     next = upto;
   };
   for (int64_t o = 0; o < D; ++o) {
-    const Taps<acc_t> td = linear_taps<acc_t>(o, d, D);
+    const Taps<acc_t> td = axis_tap<acc_t>(table, o, d, D);
     if (td.i0 != kc) {
       flush(td.i0);
       a0 = (kc >= 0 && td.i0 == kc + 1) ? a1 : static_cast<acc_t>(0);
@@ -167,17 +175,18 @@ PS_HD void soft_argmin_pixel_backward(const scalar_t* cost, int64_t d, int64_t D
 // Backward, second half: the gradient of input cell (i, j) of one plane, gathered from the plane's
 // per-output-pixel gradients gc ([H, W], row stride W) with the forward's bilinear weights. Deterministic.
 template <typename acc_t>
-PS_HD acc_t gather_cell(const acc_t* gc, int64_t i, int64_t j, int64_t h, int64_t w, int64_t H, int64_t W) {
+PS_HD acc_t gather_cell(const acc_t* gc, int64_t i, int64_t j, int64_t h, int64_t w, int64_t H, int64_t W,
+                        const Taps<acc_t>* ytable = nullptr, const Taps<acc_t>* xtable = nullptr) {
   int64_t ylo, yhi, xlo, xhi;
   output_range(i, h, H, &ylo, &yhi);
   output_range(j, w, W, &xlo, &xhi);
   acc_t sum = 0;
   for (int64_t y = ylo; y <= yhi; ++y) {
-    const Taps<acc_t> ty = linear_taps<acc_t>(y, h, H);
+    const Taps<acc_t> ty = axis_tap<acc_t>(ytable, y, h, H);
     if (ty.i0 != i && ty.i1 != i) continue;
     acc_t row = 0;
     for (int64_t x = xlo; x <= xhi; ++x) {
-      const Taps<acc_t> tx = linear_taps<acc_t>(x, w, W);
+      const Taps<acc_t> tx = axis_tap<acc_t>(xtable, x, w, W);
       if (tx.i0 != j && tx.i1 != j) continue;
       row += tap_weight(tx, j) * gc[y * W + x];
     }

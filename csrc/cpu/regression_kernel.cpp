@@ -36,6 +36,7 @@ at::Tensor soft_argmin_upsample_cpu(const at::Tensor& cost_in, int64_t depth, in
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, cost.scalar_type(), "soft_argmin_upsample_cpu", [&] {
     using acc_t = at::opmath_type<scalar_t>;
     const auto tx = axis_taps<acc_t>(w, width);
+    const auto td = axis_taps<acc_t>(d, depth);
     const scalar_t* c = cost.data_ptr<scalar_t>();
     acc_t* o = out.data_ptr<acc_t>();
     at::parallel_for(0, B * height, grain(width * depth), [&](int64_t r0, int64_t r1) {
@@ -44,7 +45,7 @@ at::Tensor soft_argmin_upsample_cpu(const at::Tensor& cost_in, int64_t depth, in
         const Taps<acc_t> ty = linear_taps<acc_t>(y, h, height);
         const scalar_t* cb = c + b * d * h * w;
         for (int64_t x = 0; x < width; ++x) {
-          const auto sa = soft_argmin_pixel<scalar_t, acc_t>(cb, d, depth, h * w, w, ty, tx[x]);
+          const auto sa = soft_argmin_pixel<scalar_t, acc_t>(cb, d, depth, h * w, w, ty, tx[x], td.data());
           o[r * width + x] = sa.e / sa.s;
         }
       }
@@ -66,6 +67,7 @@ at::Tensor soft_argmin_upsample_backward_cpu(const at::Tensor& grad_in, const at
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, cost.scalar_type(), "soft_argmin_upsample_bwd_cpu", [&] {
     using acc_t = at::opmath_type<scalar_t>;
     const auto tx = axis_taps<acc_t>(w, W);
+    const auto td = axis_taps<acc_t>(d, depth);
     const scalar_t* c = cost.data_ptr<scalar_t>();
     const acc_t* g = grad.data_ptr<acc_t>();
     acc_t* gcp = gc.data_ptr<acc_t>();
@@ -76,15 +78,17 @@ at::Tensor soft_argmin_upsample_backward_cpu(const at::Tensor& grad_in, const at
         const scalar_t* cb = c + b * d * h * w;
         for (int64_t x = 0; x < W; ++x)
           soft_argmin_pixel_backward<scalar_t, acc_t>(cb, d, depth, h * w, w, ty, tx[x], g[r * W + x],
-                                                      gcp + b * d * H * W + y * W + x, H * W);
+                                                      gcp + b * d * H * W + y * W + x, H * W, td.data());
       }
     });
+    const auto ty = axis_taps<acc_t>(h, H);
     scalar_t* out = grad_cost.data_ptr<scalar_t>();
     at::parallel_for(0, B * d * h, grain(w * 64), [&](int64_t r0, int64_t r1) {
       for (int64_t r = r0; r < r1; ++r) {
         const int64_t i = r % h, plane = r / h;  // plane = b * d + k
         for (int64_t j = 0; j < w; ++j)
-          out[r * w + j] = static_cast<scalar_t>(gather_cell<acc_t>(gcp + plane * H * W, i, j, h, w, H, W));
+          out[r * w + j] = static_cast<scalar_t>(gather_cell<acc_t>(gcp + plane * H * W, i, j, h, w, H, W, ty.data(),
+                                                                     tx.data()));
       }
     });
   });
