@@ -16,13 +16,14 @@ import json
 import platform
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench_models import Timer  # noqa: E402
 from pseudostereo import ops, reference  # noqa: E402
 
 #: name -> (cost shape [B, d, h, w], output (D, H, W)): PSMNet at the paper's batch and at a KITTI frame
@@ -34,23 +35,8 @@ SHAPES = {
 
 
 def timed(fn, device, warmup, iters):
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(iters):
-        if device == "cuda":
-            start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
-            torch.cuda.synchronize()
-            start.record()
-            fn()
-            end.record()
-            torch.cuda.synchronize()
-            times.append(start.elapsed_time(end) / 1e3)
-        else:
-            t0 = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    """Median seconds of ``fn`` (CUDA events on a GPU, perf_counter on the CPU; bench_models.Timer)."""
+    return statistics.median(Timer(torch.device(device))(fn, warmup, iters)) / 1e3
 
 
 def bench(device, name, iters):

@@ -6,6 +6,9 @@
 * a fake (meta) kernel, so ``torch.compile`` can trace the op without running it;
 * autograd: the backward is itself a registered op, ``torch.ops.pseudostereo.render_backward``.
 
+The same holds for ``torch.ops.pseudostereo.soft_argmin_upsample`` (PSMNet's trilinear upsampling and
+soft-argmin in one op, ``csrc/{cpu,cuda}/regression_kernel*``), whose wrapper is :func:`soft_argmin_upsample`.
+
 ``render`` below is the user-facing wrapper returning a ``RenderOutput`` named tuple. When the compiled
 extension is missing (a source checkout that was not built), it falls back to ``pseudostereo.reference``
 with a warning that says why.

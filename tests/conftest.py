@@ -21,3 +21,17 @@ def shared_data() -> Path:
     if root is None:
         pytest.skip("../shared/data is not present")
     return root
+
+
+@pytest.fixture(params=["cpu", pytest.param("cuda", marks=pytest.mark.cuda)])
+def device(request):
+    """The devices the compiled ops run on: cpu, and cuda where a GPU is present (a GPU with an extension built
+    without CUDA fails, never skips)."""
+    if request.param == "cuda":
+        from pseudostereo import ops
+
+        if not torch.cuda.is_available():
+            pytest.skip("no CUDA device")
+        if not ops.extension_has_cuda():
+            pytest.fail("a CUDA device is present but the extension was built without CUDA")
+    return request.param

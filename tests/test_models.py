@@ -444,18 +444,22 @@ def _saved_bytes(model, left, right) -> int:
     return sum(seen.values())
 
 
+def _psmnet_step(left, right, **config):
+    """One train-mode forward + backward of a seeded 64-disparity PSMNet: (predictions, parameter gradients,
+    bytes saved for backward)."""
+    torch.manual_seed(0)
+    model = create_model("psmnet", max_disp=64, **config).train()
+    preds = model(left, right)
+    sum(p.mean() for p in preds).backward()
+    grads = {n: p.grad.clone() for n, p in model.named_parameters()}
+    return [p.detach() for p in preds], grads, _saved_bytes(model, left, right)
+
+
 def test_psmnet_lean_regression_is_exact_and_keeps_no_full_resolution_volume():
     left, right = _pair()
     b, _, h, w = left.shape
-    results = []
-    for lean in (False, True):
-        torch.manual_seed(0)
-        model = create_model("psmnet", max_disp=64, lean_regression=lean, fused_regression=False).train()
-        preds = model(left, right)
-        sum(p.mean() for p in preds).backward()
-        grads = {n: p.grad.clone() for n, p in model.named_parameters()}
-        results.append(([p.detach() for p in preds], grads, _saved_bytes(model, left, right)))
-    (p0, g0, s0), (p1, g1, s1) = results
+    (p0, g0, s0), (p1, g1, s1) = (_psmnet_step(left, right, lean_regression=lean, fused_regression=False)
+                                  for lean in (False, True))
     for a, c in zip(p0, p1):
         torch.testing.assert_close(c, a, rtol=0, atol=0)
     for n in g0:
@@ -471,15 +475,8 @@ def test_psmnet_fused_regression_matches_dense_and_keeps_no_volume():
     """The default fused op (pseudostereo.soft_argmin_upsample) against the dense F.interpolate + softmax path:
     the same predictions and parameter gradients up to float32 rounding, and no full-resolution volume saved."""
     left, right = _pair()
-    results = []
-    for fused in (False, True):
-        torch.manual_seed(0)
-        model = create_model("psmnet", max_disp=64, lean_regression=False, fused_regression=fused).train()
-        preds = model(left, right)
-        sum(p.mean() for p in preds).backward()
-        grads = {n: p.grad.clone() for n, p in model.named_parameters()}
-        results.append(([p.detach() for p in preds], grads, _saved_bytes(model, left, right)))
-    (p0, g0, s0), (p1, g1, s1) = results
+    (p0, g0, s0), (p1, g1, s1) = (_psmnet_step(left, right, lean_regression=False, fused_regression=fused)
+                                  for fused in (False, True))
     for a, c in zip(p0, p1):
         assert c.dtype == torch.float32
         torch.testing.assert_close(c, a, rtol=0, atol=1e-4)

@@ -19,19 +19,8 @@ from pseudostereo.testing import random_render_inputs
 
 pytestmark = pytest.mark.skipif(not ops.HAS_EXTENSION, reason=f"extension not built: {ops.EXTENSION_ERROR}")
 
-DEVICES = ["cpu", pytest.param("cuda", marks=pytest.mark.cuda)]
 DTYPES = [torch.float32, torch.float64, torch.float16, torch.bfloat16]
 TOL = {torch.float64: 1e-12, torch.float32: 1e-5, torch.float16: 2e-3, torch.bfloat16: 1.6e-2}
-
-
-@pytest.fixture(params=DEVICES)
-def device(request):
-    if request.param == "cuda":
-        if not torch.cuda.is_available():
-            pytest.skip("no CUDA device")
-        if not ops.extension_has_cuda():
-            pytest.fail("a CUDA device is present but the extension was built without CUDA")
-    return request.param
 
 
 def kernel(image, disp, baseline=1.0, fill_iters=4):

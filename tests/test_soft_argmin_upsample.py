@@ -11,8 +11,6 @@ from pseudostereo import ops, reference
 
 pytestmark = pytest.mark.skipif(not ops.HAS_EXTENSION, reason=f"extension not built: {ops.EXTENSION_ERROR}")
 
-DEVICES = ["cpu", pytest.param("cuda", marks=pytest.mark.cuda)]
-
 # (cost shape [B, d, h, w], output size (depth, height, width)): PSMNet's x4 in every axis, odd ratios,
 # downsampling, single planes / rows / columns
 SHAPES = [
@@ -23,16 +21,6 @@ SHAPES = [
     ((3, 1, 3, 3), (1, 6, 6)),
     ((1, 2, 2, 70), (9, 3, 300)),
 ]
-
-
-@pytest.fixture(params=DEVICES)
-def device(request):
-    if request.param == "cuda":
-        if not torch.cuda.is_available():
-            pytest.skip("no CUDA device")
-        if not ops.extension_has_cuda():
-            pytest.fail("a CUDA device is present but the extension was built without CUDA")
-    return request.param
 
 
 def op(cost, size):

@@ -25,6 +25,8 @@ timeout 120 python benchmarks/bench_regression.py --device cuda --json $R/bench_
 cat $R/bench_regression.txt
 timeout 200 python benchmarks/profile_models.py --model psmnet --top 25 --json $R/profile_fused.json > $R/profile_fused.txt 2>&1
 echo "profile rc=$?"; grep -a "^## " $R/profile_fused.txt
+timeout 120 python benchmarks/results/2026-12-24-h100-psmnet-bf16/ab_concat.py --settings bf16-cl,fp32-cl --top 25 \
+  > $R/profile_concat_ab.txt 2>&1; echo "concat A/B rc=$?"; grep -a "^## " $R/profile_concat_ab.txt
 for flags in "" "--channels-last" "--no-tf32"; do
   n=bench_models${flags//-/_}
   timeout 150 python benchmarks/bench_models.py --device cuda --models psmnet $flags --json $R/$n.json > $R/$n.txt 2>&1
