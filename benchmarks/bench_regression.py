@@ -48,7 +48,6 @@ def bench(device, name, iters):
                      ("kernel", torch.ops.pseudostereo.soft_argmin_upsample)):
         c = cost.clone().requires_grad_()
         fwd = timed(lambda: fn(cost, *size), device, 2, iters)
-        out = fn(c, *size)
 
         def backward():
             torch.autograd.grad(fn(c, *size), c, grad)
@@ -56,7 +55,6 @@ def bench(device, name, iters):
         fwd_bwd = timed(backward, device, 1, iters)
         peak = None
         if device == "cuda":
-            del out
             torch.cuda.synchronize()
             torch.cuda.reset_peak_memory_stats()
             base = torch.cuda.memory_allocated()

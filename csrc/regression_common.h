@@ -83,7 +83,7 @@ PS_HD acc_t plane_sample(const scalar_t* plane, int64_t w, const Taps<acc_t>& ty
 template <typename scalar_t, typename acc_t>
 struct DepthWalk {
   const scalar_t* cost;  // this sample's [d, h, w]
-  int64_t d, D, hw, w;
+  int64_t hw, w;
   Taps<acc_t> ty, tx;
   int64_t kc = -1;       // the window holds planes kc (c0) and its upper tap (c1)
   acc_t c0 = 0, c1 = 0;
@@ -131,7 +131,7 @@ template <typename scalar_t, typename acc_t>
 PS_HD SoftArgmin<acc_t> soft_argmin_pixel(const scalar_t* cost, int64_t d, int64_t D, int64_t hw, int64_t w,
                                           const Taps<acc_t>& ty, const Taps<acc_t>& tx,
                                           const Taps<acc_t>* table = nullptr) {
-  DepthWalk<scalar_t, acc_t> walk{cost, d, D, hw, w, ty, tx};
+  DepthWalk<scalar_t, acc_t> walk{cost, hw, w, ty, tx};
   SoftArgmin<acc_t> sa;
   for (int64_t o = 0; o < D; ++o) sa.add(walk.value(axis_tap<acc_t>(table, o, d, D)), o);
   return sa;
@@ -145,7 +145,7 @@ PS_HD void soft_argmin_pixel_backward(const scalar_t* cost, int64_t d, int64_t D
                                       int64_t plane_stride, const Taps<acc_t>* table = nullptr) {
   const SoftArgmin<acc_t> sa = soft_argmin_pixel<scalar_t, acc_t>(cost, d, D, hw, w, ty, tx, table);
   const acc_t disp = sa.e / sa.s, gs = g / sa.s;
-  DepthWalk<scalar_t, acc_t> walk{cost, d, D, hw, w, ty, tx};
+  DepthWalk<scalar_t, acc_t> walk{cost, hw, w, ty, tx};
   acc_t a0 = 0, a1 = 0;  // gradients of planes kc and kc + 1
   int64_t kc = -1, next = 0;  // planes below `next` are written
   auto flush = [&](int64_t upto) {  // writes planes next .. upto - 1
