@@ -126,6 +126,21 @@ def test_non_finite_logits(device):
     out = op(big, (8, 6, 6))
     assert torch.isfinite(out).all()
     torch.testing.assert_close(out, reference.soft_argmin_upsample(big, 8, 6, 6), atol=1e-4, rtol=0)
+    # and their gradients: finite, the reference's (whose softmax subtracts the maximum too)
+    grad_out = torch.randn(1, 1, 6, 6, generator=torch.Generator().manual_seed(5)).to(device)
+    _, g = value_and_grad(op, big, (8, 6, 6), grad_out)
+    ref = lambda c, s: reference.soft_argmin_upsample(c, *s)  # noqa: E731
+    _, g_ref = value_and_grad(ref, big, (8, 6, 6), grad_out)
+    assert torch.isfinite(g).all()
+    torch.testing.assert_close(g, g_ref, atol=1e-4, rtol=1e-4)
+    # a NaN logit reaches the gradient, an -inf one weighs 0: the gradient stays finite
+    _, g_nan = value_and_grad(op, cost, (8, 6, 6), grad_out)
+    assert torch.isnan(g_nan).any()
+    ninf = cost_for((1, 4, 3, 3), torch.float32, device, seed=11)
+    ninf[0, 2] = float("-inf")
+    _, g_ninf = value_and_grad(op, ninf, (8, 6, 6), grad_out)
+    _, g_ninf_ref = value_and_grad(ref, ninf, (8, 6, 6), grad_out)
+    torch.testing.assert_close(g_ninf, g_ninf_ref, atol=1e-5, rtol=1e-5, equal_nan=True)
 
 
 BAD = [

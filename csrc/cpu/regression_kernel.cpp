@@ -3,13 +3,17 @@
 // Forward: each output pixel walks its D upsampled planes once (each input plane sampled bilinearly once) with
 // an online softmax, so no [D, H, W] volume exists. Backward: per output pixel, the gradient of each of its d
 // bilinear samples (a [B, d, H, W] buffer in the accumulation type), then per input cell a gather of those
-// with the forward's weights: no atomics, deterministic. Parallel over output rows, then input rows.
+// with the forward's weights: no atomics, deterministic. Parallel over output rows, then input rows. The
+// backward's pixels keep their D upsampled values, then their softmax weights, in a row buffer of D values
+// (pixel_backward below), where the shared soft_argmin_pixel_backward (the CUDA kernel's) walks the planes twice
+// and takes every exponential twice.
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <ATen/OpMathType.h>
 #include <ATen/Parallel.h>
 #include <torch/library.h>
 
+#include <algorithm>
 #include <vector>
 
 #include "regression_checks.h"
@@ -23,6 +27,66 @@ std::vector<Taps<acc_t>> axis_taps(int64_t in, int64_t out) {
   std::vector<Taps<acc_t>> taps(out);
   for (int64_t o = 0; o < out; ++o) taps[o] = linear_taps<acc_t>(o, in, out);
   return taps;
+}
+
+// soft_argmin_pixel_backward's result (the gradients of the pixel's d bilinear samples, at gc[k * plane_stride])
+// from one walk over the D planes: their values go to buf (D entries), then the softmax weights exp(v - max)
+// replace them (one exponential a plane), and the gradient loop reads those. The weights and the soft-argmin are
+// those of a two-pass softmax, so the result may differ from the walk-twice form in the last bits. Where a value is
+// NaN or the largest is infinite, the online softmax (SoftArgmin) gives the state and weights, as in that form.
+template <typename scalar_t, typename acc_t>
+void pixel_backward(const scalar_t* cost, int64_t d, int64_t D, int64_t hw, int64_t w, const Taps<acc_t>& ty,
+                    const Taps<acc_t>& tx, acc_t g, acc_t* gc, int64_t plane_stride, const Taps<acc_t>* td,
+                    acc_t* buf) {
+  DepthWalk<scalar_t, acc_t> walk{cost, hw, w, ty, tx};
+  acc_t m = -INFINITY;
+  bool nan = false;
+  for (int64_t o = 0; o < D; ++o) {
+    const acc_t v = walk.value(td[o]);
+    buf[o] = v;
+    nan |= v != v;
+    m = v > m ? v : m;
+  }
+  acc_t s = 0, e = 0;
+  if (nan || m == -INFINITY || m == INFINITY) {
+    // (rare) the online softmax's rules: -inf weighs 0, NaN and inf - inf go through
+    SoftArgmin<acc_t> sa;
+    for (int64_t o = 0; o < D; ++o) sa.add(buf[o], o);
+    for (int64_t o = 0; o < D; ++o) buf[o] = sa.weight(buf[o]);
+    s = sa.s;
+    e = sa.e;
+  } else {
+    for (int64_t o = 0; o < D; ++o) {
+      const acc_t p = std::exp(buf[o] - m);
+      buf[o] = p;
+      s += p;
+      e += static_cast<acc_t>(o) * p;
+    }
+  }
+  const acc_t disp = e / s, gs = g / s;
+  acc_t a0 = 0, a1 = 0;  // gradients of planes kc and kc + 1
+  int64_t kc = -1, next = 0;  // planes below `next` are written
+  auto flush = [&](int64_t upto) {  // writes planes next .. upto - 1
+    for (int64_t k = next; k < upto; ++k)
+      gc[k * plane_stride] = k == kc ? a0 : (k == kc + 1 ? a1 : static_cast<acc_t>(0));
+    next = upto;
+  };
+  for (int64_t o = 0; o < D; ++o) {
+    const Taps<acc_t>& t = td[o];
+    if (t.i0 != kc) {
+      flush(t.i0);
+      a0 = (kc >= 0 && t.i0 == kc + 1) ? a1 : static_cast<acc_t>(0);
+      a1 = 0;
+      kc = t.i0;
+    }
+    const acc_t gv = gs * buf[o] * (static_cast<acc_t>(o) - disp);
+    a0 += t.l0 * gv;
+    if (t.i1 != t.i0)
+      a1 += t.l1 * gv;
+    else
+      a0 += t.l1 * gv;
+  }
+  flush(d);
 }
 
 int64_t grain(int64_t work_per_row) { return std::max<int64_t>(1, 32768 / std::max<int64_t>(work_per_row, 1)); }
@@ -72,23 +136,56 @@ at::Tensor soft_argmin_upsample_backward_cpu(const at::Tensor& grad_in, const at
     const acc_t* g = grad.data_ptr<acc_t>();
     acc_t* gcp = gc.data_ptr<acc_t>();
     at::parallel_for(0, B * H, grain(W * depth * 2), [&](int64_t r0, int64_t r1) {
+      std::vector<acc_t> buf(depth);
       for (int64_t r = r0; r < r1; ++r) {
         const int64_t b = r / H, y = r % H;
         const Taps<acc_t> ty = linear_taps<acc_t>(y, h, H);
         const scalar_t* cb = c + b * d * h * w;
         for (int64_t x = 0; x < W; ++x)
-          soft_argmin_pixel_backward<scalar_t, acc_t>(cb, d, depth, h * w, w, ty, tx[x], g[r * W + x],
-                                                      gcp + b * d * H * W + y * W + x, H * W, td.data());
+          pixel_backward<scalar_t, acc_t>(cb, d, depth, h * w, w, ty, tx[x], g[r * W + x],
+                                          gcp + b * d * H * W + y * W + x, H * W, td.data(), buf.data());
       }
     });
     const auto ty = axis_taps<acc_t>(h, H);
     scalar_t* out = grad_cost.data_ptr<scalar_t>();
-    at::parallel_for(0, B * d * h, grain(w * 64), [&](int64_t r0, int64_t r1) {
-      for (int64_t r = r0; r < r1; ++r) {
-        const int64_t i = r % h, plane = r / h;  // plane = b * d + k
-        for (int64_t j = 0; j < w; ++j)
-          out[r * w + j] = static_cast<scalar_t>(gather_cell<acc_t>(gcp + plane * H * W, i, j, h, w, H, W, ty.data(),
-                                                                     tx.data()));
+    // the gather, separably: per plane, each row's gradients to its input columns (rows[y, j]), then those rows
+    // to the input rows. Every sum takes its terms in gather_cell's order (x, then y, ascending, a tap's weight
+    // l0 + l1 where both taps are one index), so the result is gather_cell's bit for bit, at 2 (H W + H w)
+    // multiply-adds a plane where gather_cell tests every output pixel in reach of each cell.
+    at::parallel_for(0, B * d, grain(H * W * 4), [&](int64_t p0, int64_t p1) {
+      std::vector<acc_t> rows(H * w), cells(h * w);
+      for (int64_t plane = p0; plane < p1; ++plane) {  // plane = b * d + k
+        const acc_t* gp = gcp + plane * H * W;
+        std::fill(rows.begin(), rows.end(), acc_t(0));
+        for (int64_t y = 0; y < H; ++y) {
+          acc_t* row = rows.data() + y * w;
+          for (int64_t x = 0; x < W; ++x) {
+            const Taps<acc_t>& t = tx[x];
+            const acc_t v = gp[y * W + x];
+            if (t.i0 == t.i1) {
+              row[t.i0] += (t.l0 + t.l1) * v;
+            } else {
+              row[t.i0] += t.l0 * v;
+              row[t.i1] += t.l1 * v;
+            }
+          }
+        }
+        std::fill(cells.begin(), cells.end(), acc_t(0));
+        for (int64_t y = 0; y < H; ++y) {
+          const Taps<acc_t>& t = ty[y];
+          const acc_t* row = rows.data() + y * w;
+          acc_t* c0 = cells.data() + t.i0 * w;
+          acc_t* c1 = cells.data() + t.i1 * w;
+          if (t.i0 == t.i1) {
+            const acc_t l = t.l0 + t.l1;
+            for (int64_t j = 0; j < w; ++j) c0[j] += l * row[j];
+          } else {
+            for (int64_t j = 0; j < w; ++j) c0[j] += t.l0 * row[j];
+            for (int64_t j = 0; j < w; ++j) c1[j] += t.l1 * row[j];
+          }
+        }
+        scalar_t* o = out + plane * h * w;
+        for (int64_t i = 0; i < h * w; ++i) o[i] = static_cast<scalar_t>(cells[i]);
       }
     });
   });
