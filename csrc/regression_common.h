@@ -137,15 +137,13 @@ PS_HD SoftArgmin<acc_t> soft_argmin_pixel(const scalar_t* cost, int64_t d, int64
   return sa;
 }
 
-// Backward, first half, of one output pixel: with g the gradient of its soft-argmin, writes the gradient of
-// each of the d bilinearly sampled planes c_k to gc[k * plane_stride] (every k, zeros included).
-template <typename scalar_t, typename acc_t>
-PS_HD void soft_argmin_pixel_backward(const scalar_t* cost, int64_t d, int64_t D, int64_t hw, int64_t w,
-                                      const Taps<acc_t>& ty, const Taps<acc_t>& tx, acc_t g, acc_t* gc,
-                                      int64_t plane_stride, const Taps<acc_t>* table = nullptr) {
-  const SoftArgmin<acc_t> sa = soft_argmin_pixel<scalar_t, acc_t>(cost, d, D, hw, w, ty, tx, table);
-  const acc_t disp = sa.e / sa.s, gs = g / sa.s;
-  DepthWalk<scalar_t, acc_t> walk{cost, hw, w, ty, tx};
+// The gradients of one output pixel's d bilinearly sampled planes c_k, to gc[k * plane_stride] (every k, zeros
+// included), from its softmax: weight(o, td) the unnormalised weight exp(v_o - m) of upsampled plane o (td its
+// depth taps; called for o = 0 .. D - 1 in turn), gs the soft-argmin's gradient over the weights' sum, disp the
+// soft-argmin. Each plane's gradient gs * weight * (o - disp) goes to its two depth taps.
+template <typename acc_t, typename Weight>
+PS_HD void depth_gradients(int64_t d, int64_t D, acc_t gs, acc_t disp, const Weight& weight, acc_t* gc,
+                           int64_t plane_stride, const Taps<acc_t>* table) {
   acc_t a0 = 0, a1 = 0;  // gradients of planes kc and kc + 1
   int64_t kc = -1, next = 0;  // planes below `next` are written
   auto flush = [&](int64_t upto) {  // writes planes next .. upto - 1
@@ -161,8 +159,7 @@ PS_HD void soft_argmin_pixel_backward(const scalar_t* cost, int64_t d, int64_t D
       a1 = 0;
       kc = td.i0;
     }
-    const acc_t v = walk.value(td);
-    const acc_t gv = gs * sa.weight(v) * (static_cast<acc_t>(o) - disp);
+    const acc_t gv = gs * weight(o, td) * (static_cast<acc_t>(o) - disp);
     a0 += td.l0 * gv;
     if (td.i1 != td.i0)
       a1 += td.l1 * gv;
@@ -170,6 +167,20 @@ PS_HD void soft_argmin_pixel_backward(const scalar_t* cost, int64_t d, int64_t D
       a0 += td.l1 * gv;
   }
   flush(d);
+}
+
+// Backward, first half, of one output pixel: with g the gradient of its soft-argmin, writes the gradient of
+// each of the d bilinearly sampled planes c_k to gc[k * plane_stride] (every k, zeros included). Walks the planes
+// twice: once for the softmax's state, once for the weights.
+template <typename scalar_t, typename acc_t>
+PS_HD void soft_argmin_pixel_backward(const scalar_t* cost, int64_t d, int64_t D, int64_t hw, int64_t w,
+                                      const Taps<acc_t>& ty, const Taps<acc_t>& tx, acc_t g, acc_t* gc,
+                                      int64_t plane_stride, const Taps<acc_t>* table = nullptr) {
+  const SoftArgmin<acc_t> sa = soft_argmin_pixel<scalar_t, acc_t>(cost, d, D, hw, w, ty, tx, table);
+  DepthWalk<scalar_t, acc_t> walk{cost, hw, w, ty, tx};
+  depth_gradients<acc_t>(
+      d, D, g / sa.s, sa.e / sa.s, [&](int64_t, const Taps<acc_t>& td) { return sa.weight(walk.value(td)); }, gc,
+      plane_stride, table);
 }
 
 // Backward, second half: the gradient of input cell (i, j) of one plane, gathered from the plane's

@@ -63,30 +63,8 @@ void pixel_backward(const scalar_t* cost, int64_t d, int64_t D, int64_t hw, int6
       e += static_cast<acc_t>(o) * p;
     }
   }
-  const acc_t disp = e / s, gs = g / s;
-  acc_t a0 = 0, a1 = 0;  // gradients of planes kc and kc + 1
-  int64_t kc = -1, next = 0;  // planes below `next` are written
-  auto flush = [&](int64_t upto) {  // writes planes next .. upto - 1
-    for (int64_t k = next; k < upto; ++k)
-      gc[k * plane_stride] = k == kc ? a0 : (k == kc + 1 ? a1 : static_cast<acc_t>(0));
-    next = upto;
-  };
-  for (int64_t o = 0; o < D; ++o) {
-    const Taps<acc_t>& t = td[o];
-    if (t.i0 != kc) {
-      flush(t.i0);
-      a0 = (kc >= 0 && t.i0 == kc + 1) ? a1 : static_cast<acc_t>(0);
-      a1 = 0;
-      kc = t.i0;
-    }
-    const acc_t gv = gs * buf[o] * (static_cast<acc_t>(o) - disp);
-    a0 += t.l0 * gv;
-    if (t.i1 != t.i0)
-      a1 += t.l1 * gv;
-    else
-      a0 += t.l1 * gv;
-  }
-  flush(d);
+  depth_gradients<acc_t>(
+      d, D, g / s, e / s, [&](int64_t o, const Taps<acc_t>&) { return buf[o]; }, gc, plane_stride, td);
 }
 
 int64_t grain(int64_t work_per_row) { return std::max<int64_t>(1, 32768 / std::max<int64_t>(work_per_row, 1)); }
