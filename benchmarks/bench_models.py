@@ -40,7 +40,7 @@ import torch.nn.functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pseudostereo.models import count_parameters, create_model, list_models  # noqa: E402
+from pseudostereo.models import count_parameters, create_model, list_models, to_channels_last  # noqa: E402
 from pseudostereo.models.layers import warp_right_to_left  # noqa: E402
 
 
@@ -165,16 +165,6 @@ def profiled_peak_bytes(fn) -> int | None:
         live += size
         peak = max(peak, live)
     return peak
-
-
-def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
-    """channels_last for 4-D parameters / buffers, channels_last_3d for 5-D ones (Module.to cannot mix them)."""
-    for t in list(model.parameters()) + list(model.buffers()):
-        if t.dim() == 4:
-            t.data = t.data.contiguous(memory_format=torch.channels_last)
-        elif t.dim() == 5:
-            t.data = t.data.contiguous(memory_format=torch.channels_last_3d)
-    return model
 
 
 def bench_one(name, kwargs, args, device, precision):

@@ -25,8 +25,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_models import Timer, autocast_ctx, to_channels_last  # noqa: E402
-from pseudostereo.models import create_model  # noqa: E402
+from bench_models import Timer, autocast_ctx  # noqa: E402
+from pseudostereo.models import create_model, to_channels_last  # noqa: E402
 
 #: setting name -> (precision, tf32, channels_last)
 SETTINGS = {

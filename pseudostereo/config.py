@@ -111,6 +111,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"  # "auto" (cuda when present), "cpu", "cuda", "cuda:N"
     amp: str = "auto"  # "auto" (bf16 on CUDA, off on CPU), "bf16", "fp16", "off"
+    channels_last: bool = False  # the model's convolution weights in channels_last(_3d) (docs/training.md)
     sync_bn: bool = False  # convert BatchNorm to SyncBatchNorm under DDP
     log_every: int = 20
     image_every: int = 500  # TensorBoard images (0: never)

@@ -421,10 +421,12 @@ def train(cfg: Config | None, out_dir: str | Path, resume: str | Path | None = N
         save_yaml(cfg, out_dir / "config.yaml")
 
     # Model, framework, optimiser, schedule.
-    from .models import create_model
+    from .models import create_model, to_channels_last
 
     torch.manual_seed(tc.seed)  # same initial weights on every rank
     model = create_model(cfg.model.name, **cfg.model.kwargs).to(device)
+    if tc.channels_last:
+        to_channels_last(model)
     if world > 1 and tc.sync_bn:
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
     amp_dtype = _amp_dtype(tc.amp, device)

@@ -485,3 +485,28 @@ def test_psmnet_fused_regression_matches_dense_and_keeps_no_volume():
     b, _, h, w = left.shape
     volume = b * 64 * h * w * 4
     assert s0 - s1 >= 3 * volume * (1 - 1 / 64), (s0, s1, volume)
+
+
+@pytest.mark.parametrize("name", ["tiny", "psmnet"])
+def test_channels_last_gives_the_same_disparity(name):
+    """models.to_channels_last (2-D weights channels_last, PSMNet's 3-D ones channels_last_3d): the same train-mode
+    outputs as the NCHW model, within float32 rounding. (Train mode: in eval mode an untrained PSMNet's logits are
+    so large that its softmax is one-hot, and rounding flips its argmax at a tenth of the pixels.)"""
+    import copy
+
+    from pseudostereo.models import to_channels_last
+
+    torch.manual_seed(0)
+    model = create_model(name, max_disp=32).train()
+    converted = to_channels_last(copy.deepcopy(model))
+    if name == "psmnet":
+        assert any(p.dim() == 5 and p.is_contiguous(memory_format=torch.channels_last_3d)
+                   for p in converted.parameters())
+    assert any(p.dim() == 4 and p.shape[-1] > 1 and p.is_contiguous(memory_format=torch.channels_last)
+               for p in converted.parameters())
+    left, right = torch.rand(2, 3, 32, 64), torch.rand(2, 3, 32, 64)
+    with torch.no_grad():
+        want, got = model(left, right), converted(left, right)
+    assert len(got) == len(want)
+    for g, w in zip(got, want):
+        torch.testing.assert_close(g, w, rtol=1e-4, atol=3e-3)

@@ -190,6 +190,30 @@ def test_resume_is_exact(tmp_path, small_data, one_thread):
     torch.use_deterministic_algorithms(False)
 
 
+def test_channels_last_trains_the_same_and_resumes(tmp_path, small_data, one_thread):
+    """train.channels_last: the model's convolution weights in channels_last; the run's losses are the NCHW run's
+    (within float32 rounding: other convolution kernels), its checkpoint holds the same keys and a resume with
+    the option goes on from it."""
+    over = {"train.deterministic": "true", "framework.branch_per": "sample", "train.threads": one_thread}
+    nchw = train(tiny_cfg(steps=3, **over), tmp_path / "nchw", progress=False, data=small_data)
+    cfg = tiny_cfg(steps=3, **over, **{"train.channels_last": "true"})
+    cl = train(cfg, tmp_path / "cl", progress=False, data=small_data, stop_after=2)
+    rest = train(cfg, tmp_path / "cl", resume=tmp_path / "cl" / "checkpoint.pt", progress=False, data=small_data)
+    assert rest.steps == 3
+    losses = [v for _, v in cl.losses] + [v for _, v in rest.losses]
+    torch.testing.assert_close(torch.tensor(losses), torch.tensor([v for _, v in nchw.losses]), rtol=2e-3, atol=1e-6)
+    a = torch.load(tmp_path / "nchw" / "checkpoint.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "cl" / "checkpoint.pt", weights_only=False)["model"]
+    assert a.keys() == b.keys()
+    convs = [k for k, v in b.items() if v.dim() == 4 and v.shape[-1] > 1]
+    assert convs and all(b[k].is_contiguous(memory_format=torch.channels_last) for k in convs)
+    for k in a:
+        # (Adam moves a weight by up to about lr a step whatever the gradient's size, so where a gradient is near
+        # zero the two runs may move it apart by up to 2 lr a step)
+        assert (b[k] - a[k]).abs().max() <= 2 * 3 * cfg.optim.lr, k
+    torch.use_deterministic_algorithms(False)
+
+
 class SignalAt(torch.utils.data.Dataset):
     """``dataset``, which sends this process ``signals`` when sample number ``at`` (0-based, counted over all
     fetches) is fetched: a Ctrl-C or a scheduler's SIGTERM arriving in the middle of a step."""

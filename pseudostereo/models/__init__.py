@@ -2,7 +2,7 @@
 
 See ``docs/models.md`` for the interface, the variants and their parameter counts.
 """
-from .layers import StereoModel, count_parameters
+from .layers import StereoModel, count_parameters, to_channels_last
 from .registry import create_model, is_model, list_models, model_entrypoint, register_model
 from .weights import load_weights
 
@@ -17,4 +17,5 @@ __all__ = [
     "model_entrypoint",
     "register_model",
     "load_weights",
+    "to_channels_last",
 ]

@@ -174,6 +174,18 @@ def count_parameters(model: nn.Module, trainable_only: bool = True) -> int:
     return sum(p.numel() for p in model.parameters() if p.requires_grad or not trainable_only)
 
 
+def to_channels_last(model: nn.Module) -> nn.Module:
+    """``model`` with its 4-D parameters and buffers in ``channels_last`` and its 5-D ones (3-D convolutions, as
+    PSMNet's cost-volume filtering) in ``channels_last_3d``, in place; ``Module.to(memory_format=...)`` cannot
+    mix the two. Convolutions then run in that layout whatever their inputs' (PyTorch follows the weight)."""
+    for t in list(model.parameters()) + list(model.buffers()):
+        if t.dim() == 4:
+            t.data = t.data.contiguous(memory_format=torch.channels_last)
+        elif t.dim() == 5:
+            t.data = t.data.contiguous(memory_format=torch.channels_last_3d)
+    return model
+
+
 def warp_right_to_left(right: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
     """Backward-warp the right view to the left view: samples ``right`` at ``x - disp`` (bilinear, zeros off-image).
 
