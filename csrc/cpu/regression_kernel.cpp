@@ -2,11 +2,11 @@
 //
 // Forward: each output pixel walks its D upsampled planes once (each input plane sampled bilinearly once) with
 // an online softmax, so no [D, H, W] volume exists. Backward: per output pixel, the gradient of each of its d
-// bilinear samples (a [B, d, H, W] buffer in the accumulation type), then per input cell a gather of those
-// with the forward's weights: no atomics, deterministic. Parallel over output rows, then input rows. The
-// backward's pixels keep their D upsampled values, then their softmax weights, in a row buffer of D values
-// (pixel_backward below), where the shared soft_argmin_pixel_backward (the CUDA kernel's) walks the planes twice
-// and takes every exponential twice.
+// bilinear samples (a [B, d, H, W] buffer in the accumulation type), then a gather of those into the input cells
+// with the forward's weights, separably per plane: no atomics, deterministic. Parallel over output rows, then
+// planes. The backward's pixels keep their D upsampled values, then their softmax weights, in a buffer of D
+// values (pixel_backward below), where the shared soft_argmin_pixel_backward (the CUDA kernel's) walks the planes
+// twice and takes every exponential twice.
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <ATen/OpMathType.h>
