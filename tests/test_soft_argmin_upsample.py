@@ -133,7 +133,8 @@ def test_non_finite_logits(device):
     _, g_ref = value_and_grad(ref, big, (8, 6, 6), grad_out)
     assert torch.isfinite(g).all()
     torch.testing.assert_close(g, g_ref, atol=1e-4, rtol=1e-4)
-    # a NaN logit reaches the gradient, an -inf one weighs 0: the gradient stays finite
+    # a NaN logit reaches the gradient; a plane of -inf gives what the reference gives (NaN where the
+    # interpolation weighs -inf by 0, as F.interpolate does)
     _, g_nan = value_and_grad(op, cost, (8, 6, 6), grad_out)
     assert torch.isnan(g_nan).any()
     ninf = cost_for((1, 4, 3, 3), torch.float32, device, seed=11)
