@@ -217,7 +217,22 @@ def test_emulated_split_forward_matches_cpu_kernel(harness, case, rows, fill_row
         pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, fill_rows), ref)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, fill_rows, 256, 0), ref)
+
+
+@pytest.mark.parametrize("fill_threads, list_cap", [(128, 0), (256, 1), (256, 24), (128, 60)])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_split_fill_blocks_and_short_lists(harness, case, fill_threads, list_cap):
+    """The split fill with blocks of 128 threads, and with pass lists too short for the band's levels, so that the
+    passes of the levels that do not fit run from the mask words (kCapped in fused_passes; a list of 1 entry
+    overflows at every level with more than one pixel, 24 and 60 only at some), bitwise against the CPU kernel."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
+    if not 1 <= fill_iters <= 8:
+        pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    out = harness.fwd_split(image, disp, baseline, fill_iters, 0, 3, fill_threads, list_cap)
+    assert_forward_bitwise(out, ref)
 
 
 # Rows longer than one batch of the fused forward's splat (32 lanes x kFusedForwardKeyBatch = 512 columns of
@@ -237,7 +252,7 @@ def test_emulated_fused_forward_wide_rows(harness, case, rows):
     image, disp = random_render_inputs(*shape, seed=100 + case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
     assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
-    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows), ref)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows, 256, 0), ref)
 
 
 @pytest.mark.parametrize("rows", [0, 1, 3, 8])

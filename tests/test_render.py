@@ -519,6 +519,54 @@ def test_cuda_split_rows_are_bitwise_group(case, rows, fill_rows, monkeypatch):
     assert_fill_mode_is_bitwise_group(case, "split", monkeypatch)
 
 
+@pytest.mark.cuda
+@pytest.mark.parametrize("threads", ["128", "256"])
+@pytest.mark.parametrize("fill_rows", ["", "3", "16"])
+@pytest.mark.parametrize("case", [0, 3, 5, 6, 7, 12, 13])
+def test_cuda_split_fill_threads_are_bitwise_group(case, fill_rows, threads, monkeypatch):
+    """The split forward's fill with blocks of 128 and 256 threads (PSEUDOSTEREO_CUDA_FILL_THREADS) and bands of its
+    own choice, 3 and 16 rows, equals group bitwise."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_THREADS", threads)
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_ROWS", fill_rows)
+    assert_fill_mode_is_bitwise_group(case, "split", monkeypatch)
+
+
+def stretched_render_inputs(b, c, h, w, device):
+    """Inputs whose fill levels are dense: with baseline 1 the disparity -x sends column x to 2x, so every odd
+    target column of a row is a hole of level 1, and every fourth row is sent out of the image (a row of holes of
+    levels 1 and 2). A split fill band's level then holds thousands of pixels, more than its pass lists
+    (fused_forward.cuh's kSplitListCap), so those passes run from the mask words."""
+    gen = torch.Generator().manual_seed(7)
+    image = torch.rand(b, c, h, w, generator=gen).to(device)
+    disp = -torch.arange(w, dtype=torch.float32).expand(b, 1, h, w).clone()
+    disp[:, :, ::4] = 1e4
+    return image, disp.to(device)
+
+
+@pytest.mark.cuda
+@pytest.mark.parametrize("threads", ["128", "256"])
+@pytest.mark.parametrize("fill_iters", [2, 4])
+def test_cuda_split_fill_dense_levels_are_bitwise_group(fill_iters, threads, monkeypatch):
+    """Levels too large for the split fill's pass lists (stretched_render_inputs): split equals group bitwise, and
+    both equal the CPU kernel."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    image, disp = stretched_render_inputs(2, 3, 64, 2048, "cuda")
+    hole = kernel(image, disp, 1.0, fill_iters)[2]
+    assert hole.float().mean() > 0.5  # (the inputs are what the docstring says)
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_THREADS", threads)
+    results = []
+    for m in ("group", "split"):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", m)
+        results.append(kernel(image, disp, 1.0, fill_iters))
+    cpu = kernel(image.cpu(), disp.cpu(), 1.0, fill_iters)
+    for a, b, c in zip(*results, cpu):
+        torch.testing.assert_close(b, a, rtol=0, atol=0, equal_nan=True)
+        torch.testing.assert_close(b.cpu(), c, rtol=0, atol=0, equal_nan=True)
+
+
 def assert_fill_mode_is_bitwise_group(case, mode, monkeypatch):
     shape, kind, baseline, fill_iters, dtype = CUDA_FILL_CASES[case]
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, device="cuda", dtype=dtype)

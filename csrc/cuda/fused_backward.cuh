@@ -229,7 +229,7 @@ render_fused_backward_kernel(const img_t* __restrict__ grad, const disp_t* __res
       const int64_t cap = term_rows * W;
       auto list_at = [&](int k) {
         D.list_level_at(
-            k, counts + k, list, cap, (F - k) % 2 == 0, [&](int64_t r) { return band.dist(l0 + r) <= k; },
+            k, counts + k, list, cap, cap, (F - k) % 2 == 0, [&](int64_t r) { return band.dist(l0 + r) <= k; },
             [&](int64_t r, int64_t x) { return static_cast<uint32_t>(((l0 + r - (y0 - F)) << 16) | x); });
       };
       list_at(F);

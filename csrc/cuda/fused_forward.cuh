@@ -58,6 +58,17 @@ constexpr int kFusedForwardBlocks = 2;
 // The split fill (render_split_fill_kernel): 2 blocks an SM by registers (128 a thread; at 3, 80 a thread, it
 // spilled 52 bytes).
 constexpr int kSplitFillBlocks = 2;
+// The split fill's blocks: kFusedThreads threads, or kSplitFillSmallThreads (PSEUDOSTEREO_CUDA_FILL_THREADS) with
+// twice the blocks an SM at the same 128 registers a thread. A band's passes work on a few dozen holes (median;
+// docs/benchmarks.md, "How long the passes' lists are"), so half the threads may serve a band as fast, and twice
+// the bands are in flight.
+constexpr int kSplitFillSmallThreads = 128;
+// The split fill's pass lists hold at most this many entries (16 KB), where the fused forward's have a slot for
+// every pixel of the band's rows (ext_rows x W: 196 KB at W = 2048 with 16 own rows, which allowed one block an SM
+// from 5 own rows on). The two levels a pass has listed hold a few hundred pixels at the benchmark's shapes (at
+// 8x3x256x512 a band's level lists have median 9-43 and at most 269 entries); a level that does not fit is worked
+// from its mask words instead (fused_passes), with the same results.
+constexpr int64_t kSplitListCap = 4096;
 constexpr uint16_t kFusedNoSource = 0xffffu;
 // the columns a lane handles at once: kFusedSplatBatch in the backward's landed masks and gather
 // (render_fused_backward_kernel); in the forward's splat (step 1), kFusedForwardKeyBatch for the disparities'
@@ -77,9 +88,10 @@ constexpr int kFusedPlaneBatch = 3;
 // order: the warps' z-buffers (warps x W keys), which after the splat hold the pass lists (ext_rows x W entries,
 // each (r << 16) | x for the pixel at row index r, column x), then the halo rows' winners (2F x W), then the masks
 // D_0..D_F (max(F, 1) + 1 x ext_rows x words; during the splat D_1's own rows hold the won bits, the sources that
-// won their target) and the list counts.
+// won their target) and the list counts. The split fill has no z-buffers and no winners: its lists hold list_cap
+// entries, at most kSplitListCap (fused_passes' kCapped), and its masks follow them.
 struct FusedLaunch {
-  int64_t R = 0, bands_per_image = 0, bands = 0, reach = 0, ext_rows = 0, words = 0;
+  int64_t R = 0, bands_per_image = 0, bands = 0, reach = 0, ext_rows = 0, words = 0, list_cap = 0;
   size_t keys_bytes = 0, winners_offset = 0, masks_offset = 0, counts_offset = 0, smem = 0;
 };
 
@@ -101,14 +113,14 @@ constexpr int64_t kFusedMaxBandRows = 16;
 // skipped, and when none fits the result is 1.
 template <typename SmemOf, typename PerSm>
 inline int64_t fused_band_rows(int64_t B, int64_t H, int F, int64_t rows, int64_t sms, SmemOf smem_of,
-                               PerSm per_sm) {
+                               PerSm per_sm, int64_t warps = kFusedThreads / 32) {
   if (rows > 0) return rows;
   int64_t best = 1, best_cost = -1;
   for (int64_t R = 1; R <= std::min<int64_t>(H, kFusedMaxBandRows); ++R) {
     const int64_t slots = sms * static_cast<int64_t>(per_sm(smem_of(R)));
     if (slots <= 0) continue;
     const int64_t bands = B * ((H + R - 1) / R);
-    const int64_t cost = (bands + slots - 1) / slots * std::max<int64_t>(R + 2 * F, kFusedThreads / 32);
+    const int64_t cost = (bands + slots - 1) / slots * std::max<int64_t>(R + 2 * F, warps);
     if (best_cost < 0 || cost < best_cost) best = R, best_cost = cost;
   }
   return best;
@@ -125,7 +137,8 @@ inline FusedLaunch fused_geometry(int64_t B, int64_t H, int64_t W, int F, int64_
   L.ext_rows = L.R + 2 * F;
   L.words = (W + 31) / 32;
   const size_t keys = fill_only ? 0 : static_cast<size_t>(kFusedThreads / 32) * W * sizeof(unsigned long long);
-  const size_t lists = static_cast<size_t>(L.ext_rows) * W * sizeof(uint32_t);
+  L.list_cap = fill_only ? std::min<int64_t>(L.ext_rows * W, kSplitListCap) : L.ext_rows * W;
+  const size_t lists = static_cast<size_t>(L.list_cap) * sizeof(uint32_t);
   L.keys_bytes = std::max(keys, lists);
   L.winners_offset = L.keys_bytes;
   const size_t winners = fill_only ? 0 : static_cast<size_t>(2 * F) * W * sizeof(uint16_t);
@@ -149,11 +162,12 @@ inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t 
 // rows and F halo rows on each side; rows > 0 sets the splat's R (PSEUDOSTEREO_CUDA_BAND_ROWS), fill_rows > 0 the
 // fill's (PSEUDOSTEREO_CUDA_FILL_ROWS). The fill's R is fused_band_rows' choice: its bands' work is latency (a mask
 // load and F passes of a few dozen holes), which the model's waves x max(R + 2F, warps) only approximates.
+// threads: the fill's block size (kFusedThreads or kSplitFillSmallThreads), whose warps are the model's floor.
 template <typename PerSm>
 inline FusedLaunch split_fill_launch(int64_t B, int64_t H, int64_t W, int F, int64_t fill_rows, int64_t sms,
-                                     PerSm per_sm) {
+                                     PerSm per_sm, int threads = kFusedThreads) {
   const auto smem_of = [&](int64_t R) { return fused_geometry(B, H, W, F, R, true).smem; };
-  return fused_geometry(B, H, W, F, fused_band_rows(B, H, F, fill_rows, sms, smem_of, per_sm), true);
+  return fused_geometry(B, H, W, F, fused_band_rows(B, H, F, fill_rows, sms, smem_of, per_sm, threads / 32), true);
 }
 
 // n / d for 0 <= n < 2^31 and 1 <= d < 2^31 as a multiply-high, an add and a shift (Granlund and Montgomery's
@@ -277,10 +291,12 @@ struct FusedMasks {
   // Lists entry(r, x) for every level-k pixel of the rows r with keep(r) (any order; *count starts at 0): at
   // list[0 .. *count) when `front`, else at list[cap - *count .. cap). No barrier: a pass lists the next level's
   // pixels at the other end while it reads its own, and the two levels' pixels are distinct pixels of the rows, so
-  // with cap at least the rows' pixels they never overlap.
+  // with cap at least the rows' pixels they never overlap. A word's entries are written only where they end within
+  // `limit` entries of their end of the list (the space the other level leaves); *count counts them all, so
+  // *count > limit says the list is incomplete.
   template <typename Keep, typename Entry>
-  __device__ __forceinline__ void list_level_at(int k, int* count, uint32_t* list, int64_t cap, bool front,
-                                                const Keep& keep, const Entry& entry) const {
+  __device__ __forceinline__ void list_level_at(int k, int* count, uint32_t* list, int64_t cap, int64_t limit,
+                                                bool front, const Keep& keep, const Entry& entry) const {
     const int n = static_cast<int>(n_rows * words), nw = static_cast<int>(words);  // as in grow
     for (int i = threadIdx.x; i < n; i += blockDim.x) {
       const int r = i / nw, w = i - r * nw;
@@ -289,6 +305,7 @@ struct FusedMasks {
       if (todo == 0u) continue;
       const int n = __popc(todo);
       int64_t at = atomicAdd(count, n);
+      if (at + n > limit) continue;
       if (!front) at = cap - at - n;
       while (todo != 0u) {
         const int j = __ffs(static_cast<int>(todo)) - 1;
@@ -311,29 +328,41 @@ struct FusedMasks {
 // or from `out` and `rdisp` (the split fill, whose splat launch wrote every row's landed values). Level k's list is
 // at the front of the list buffer for odd k, at its end for even k; pass k lists level k + 1 while it fills level
 // k, so one barrier ends both. Starts with the level-1 listing (D complete and visible), ends with a barrier.
-template <typename img_t, typename disp_t, bool kViaWinners>
+//
+// kCapped (the split fill): the list buffer holds cap entries, fewer than the band's pixels, so two levels may not
+// fit side by side. Each level is listed within the space the other leaves (limit: all of it for level 1, cap less
+// level k's entries for level k + 1 when level k's list is complete); a pass whose level did not fit (its count
+// over its limit) works from the mask words instead, a thread a word and its level-k bits in turn. Every pixel of
+// a pass reads only the previous pass's values, so the order in which a pass visits its pixels does not change a
+// bit of the result. Without kCapped (the fused forward), cap is the band's pixels and two levels always fit.
+template <typename img_t, typename disp_t, bool kViaWinners, bool kCapped = false>
 __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
                                              img_t* out, disp_t* rdisp, img_t* simg, disp_t* sdisp, const Band& band,
                                              const FusedMasks& D, const uint16_t* winners, uint32_t* list,
-                                             int* counts, int64_t C, int64_t H, int64_t W, int F) {
+                                             int* counts, int64_t C, int64_t H, int64_t W, int F,
+                                             int64_t list_cap = 0) {
   using img_acc = at::opmath_type<img_t>;
   using disp_acc = at::opmath_type<disp_t>;
   const int64_t b = band.b, l0 = band.l0, HW = H * W;
   // the halo row y's winners: rows above the band first (y0 - 1 - y), then those below (F + y - y1)
   auto winner_row = [&](int64_t y) { return winners + (y < band.y0 ? band.y0 - 1 - y : F + y - band.y1) * W; };
-  const int64_t cap = D.n_rows * W;
+  const int64_t cap = kCapped ? list_cap : D.n_rows * W;
+  int64_t limit = cap;  // the entries the level being listed may take
   auto list_at = [&](int k) {
     D.list_level_at(
-        k, counts + k, list, cap, k % 2 == 1, [&](int64_t r) { return band.dist(l0 + r) <= F - k; },
+        k, counts + k, list, cap, limit, k % 2 == 1, [&](int64_t r) { return band.dist(l0 + r) <= F - k; },
         [&](int64_t r, int64_t x) { return static_cast<uint32_t>((r << 16) | x); });
   };
   list_at(1);
   __syncthreads();
   for (int k = 1; k <= F; ++k) {
     const int n = counts[k];
+    const bool listed = !kCapped || n <= limit;
+    if (kCapped) limit = cap - (listed ? n : 0);  // level k + 1's space
     const uint32_t* const lk = FusedMasks::listed(list, cap, k % 2 == 1, n);
-    for (int j = threadIdx.x; j < n; j += blockDim.x) {
-      const int64_t r = lk[j] >> 16, x = lk[j] & 0xffffu, y = l0 + r;
+    // the mean of the level-(k-1) neighbours of the level-k pixel at row index r, column x
+    auto fill_pixel = [&](int64_t r, int64_t x) {
+      const int64_t y = l0 + r;
       const uint32_t m = D.neighbours_with_level(k - 1, r, x);
       // The neighbours' values, from three rows y - 1, y, y + 1. Per row, the address of plane c0 and the stride
       // between planes, so that a batch of planes costs one address per neighbour. The planes go in batches of
@@ -394,6 +423,18 @@ __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, co
                 static_cast<img_t>(s[p] / static_cast<img_acc>(n_nb));
         if (c0 == 0)
           band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] = static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
+      }
+    };
+    if (listed) {
+      for (int j = threadIdx.x; j < n; j += blockDim.x) fill_pixel(lk[j] >> 16, lk[j] & 0xffffu);
+    } else if (kCapped) {
+      // (32-bit indices, as in FusedMasks::grow)
+      const int nwords = static_cast<int>(D.n_rows * D.words), nw = static_cast<int>(D.words);
+      for (int i = threadIdx.x; i < nwords; i += blockDim.x) {
+        const int r = i / nw, w = i - r * nw;
+        if (band.dist(l0 + r) > F - k) continue;
+        for (uint32_t todo = D.level_word(k, r, w); todo != 0u; todo &= todo - 1u)
+          fill_pixel(r, 32 * w + __ffs(static_cast<int>(todo)) - 1);
       }
     }
     if (k < F) list_at(k + 1);
@@ -574,11 +615,13 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
 // pixel's value is in `out` and `rdisp` (the splat launch wrote it), so no winners are kept. Other bands write only
 // their own rows' holes of levels 1..F, which pass 1 here does not read and passes 2..F read from this block's
 // scratch, so no value is read that another block writes in this launch. simg and sdisp as render_fused_kernel's.
-template <typename img_t, typename disp_t>
-__global__ void __launch_bounds__(kFusedThreads, kSplitFillBlocks)
+// kThreads: the block's threads (kFusedThreads or kSplitFillSmallThreads), at 128 registers a thread either way;
+// list_cap: the entries of the pass lists (FusedLaunch::list_cap).
+template <typename img_t, typename disp_t, int kThreads = kFusedThreads>
+__global__ void __launch_bounds__(kThreads, kSplitFillBlocks * kFusedThreads / kThreads)
 render_split_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t* rdisp, img_t* simg, disp_t* sdisp,
                          int64_t B, int64_t C, int64_t H, int64_t W, int F, int64_t R, int64_t bands_per_image,
-                         size_t masks_offset, size_t counts_offset) {
+                         size_t masks_offset, size_t counts_offset, int64_t list_cap) {
   extern __shared__ __align__(16) uint8_t fused_smem[];
   uint32_t* const list = reinterpret_cast<uint32_t*>(fused_smem);
   uint32_t* const masks = reinterpret_cast<uint32_t*>(fused_smem + masks_offset);
@@ -594,8 +637,8 @@ render_split_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t
     for (int i = threadIdx.x; i < n; i += blockDim.x) D.row(0, 0)[i] = from[i];
     __syncthreads();
     D.grow(F);
-    fused_passes<img_t, disp_t, false>(nullptr, nullptr, out, rdisp, simg, sdisp, band, D, nullptr, list, counts, C,
-                                       H, W, F);
+    fused_passes<img_t, disp_t, false, true>(nullptr, nullptr, out, rdisp, simg, sdisp, band, D, nullptr, list,
+                                             counts, C, H, W, F, list_cap);
   }
 }
 

@@ -161,6 +161,15 @@ inline int64_t cuda_rows_setting(const char* name) {
 inline int64_t cuda_band_rows() { return cuda_rows_setting("PSEUDOSTEREO_CUDA_BAND_ROWS"); }
 // PSEUDOSTEREO_CUDA_FILL_ROWS: the own rows of one band of the split forward's fill; 0 for fused_band_rows' choice.
 inline int64_t cuda_fill_rows() { return cuda_rows_setting("PSEUDOSTEREO_CUDA_FILL_ROWS"); }
+// PSEUDOSTEREO_CUDA_FILL_THREADS: the threads of a block of the split forward's fill, 128 or 256; `fallback` when
+// unset or empty. Read at every call, like the mode.
+inline int cuda_fill_threads(int fallback) {
+  const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL_THREADS");
+  if (v == nullptr || *v == '\0') return fallback;
+  TORCH_CHECK(std::strcmp(v, "128") == 0 || std::strcmp(v, "256") == 0,
+              "PSEUDOSTEREO_CUDA_FILL_THREADS must be 128 or 256, got '", v, "'");
+  return std::atoi(v);
+}
 
 #if defined(__CUDACC__)
 // Raises `kernel`'s dynamic shared-memory limit on the current device to the most it may have: the device's most

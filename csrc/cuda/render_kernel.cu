@@ -170,13 +170,15 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_split_disp", [&] {
       using disp_t = scalar_t;
       auto splat = render_fused_kernel<img_t, disp_t, true>;
-      auto fill = render_split_fill_kernel<img_t, disp_t>;
+      const int threads = cuda_fill_threads(kFusedThreads);
+      auto fill = threads == kFusedThreads ? render_split_fill_kernel<img_t, disp_t, kFusedThreads>
+                                           : render_split_fill_kernel<img_t, disp_t, kSplitFillSmallThreads>;
       const FusedLaunch S = fused_launch(B, H, W, 0, cuda_band_rows(), sms, [&](size_t smem) {
         return fused_blocks_per_sm(splat, kFusedThreads, smem, smem_optin);
       });
-      const FusedLaunch L = split_fill_launch(B, H, W, F, cuda_fill_rows(), sms, [&](size_t smem) {
-        return fused_blocks_per_sm(fill, kFusedThreads, smem, smem_optin);
-      });
+      const FusedLaunch L = split_fill_launch(
+          B, H, W, F, cuda_fill_rows(), sms,
+          [&](size_t smem) { return fused_blocks_per_sm(fill, threads, smem, smem_optin); }, threads);
       if (S.smem > static_cast<size_t>(smem_optin) || L.smem > static_cast<size_t>(smem_optin)) return;
       fits = true;
       const int64_t words = (W + 31) / 32;
@@ -188,12 +190,12 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
           hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W, static_cast<float>(baseline),
           F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset, S.counts_offset, landed_p);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
-      const int64_t grid = fused_grid(fill, L.smem, smem_optin, kFusedThreads, L.bands, sms);
+      const int64_t grid = fused_grid(fill, L.smem, smem_optin, threads, L.bands, sms);
       const at::Tensor simg = at::empty({grid * 2 * (F - 1) * C * W}, image.options());
       const at::Tensor sdisp = at::empty({grid * 2 * (F - 1) * W}, disparity.options());
-      fill<<<grid, kFusedThreads, L.smem, stream>>>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-                                                    simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F,
-                                                    L.R, L.bands_per_image, L.masks_offset, L.counts_offset);
+      fill<<<grid, threads, L.smem, stream>>>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+                                              simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R,
+                                              L.bands_per_image, L.masks_offset, L.counts_offset, L.list_cap);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
     });
   });

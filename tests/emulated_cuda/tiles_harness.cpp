@@ -65,6 +65,7 @@ void run_block(int threads, F f) {
   TORCH_CHECK(threads % 32 == 0 && threads / 32 <= kEmuMaxWarps, "run_block: ", threads, " threads");
   std::barrier<> bar(threads);
   emu_barrier = &bar;
+  blockDim.x = static_cast<unsigned>(threads);
   std::vector<std::unique_ptr<std::barrier<>>> warp_bars;
   for (int w = 0; w < threads / 32; ++w) {
     warp_bars.push_back(std::make_unique<std::barrier<>>(32));
@@ -405,9 +406,11 @@ std::vector<at::Tensor> fwd_fused(at::Tensor image, at::Tensor disp, double base
 // The split forward as render_kernel.cu runs it: render_fused_kernel<..., true> (bands of `rows` own rows, no halo)
 // writing the outputs and the landed masks, then render_split_fill_kernel with bands of `fill_rows` own rows (each
 // fused_launch's or split_fill_launch's choice for 132 SMs when 0). Outputs and scratch start as NaN and the landed
-// masks as all ones, so an entry left unwritten shows. fill_iters must be at least 1.
+// masks as all ones, so an entry left unwritten shows. fill_iters must be at least 1. fill_threads: the fill's
+// block, 256 or 128 (kSplitFillSmallThreads); list_cap > 0: pass lists of at most that many entries instead of the
+// launch's (so that levels overflow them and their passes run from the mask words).
 std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters,
-                                  int64_t rows, int64_t fill_rows) {
+                                  int64_t rows, int64_t fill_rows, int64_t fill_threads, int64_t list_cap) {
   check_render_inputs(image, disp, baseline, fill_iters);
   image = image.contiguous();
   disp = disp.contiguous();
@@ -415,7 +418,10 @@ std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double base
   const int F = effective_fill_iters(fill_iters, H, W);
   TORCH_CHECK(F >= 1 && F <= kFusedMaxFill && W <= kFusedMaxWidth, "fwd_split: outside the split forward's range");
   const FusedLaunch S = fused_launch(B, H, W, 0, rows, 132, emulated_fused_blocks_per_sm);
-  const FusedLaunch L = split_fill_launch(B, H, W, F, fill_rows, 132, emulated_fused_blocks_per_sm);
+  TORCH_CHECK(fill_threads == kFusedThreads || fill_threads == kSplitFillSmallThreads, "fwd_split: fill_threads");
+  const int threads = static_cast<int>(fill_threads);
+  const FusedLaunch L = split_fill_launch(B, H, W, F, fill_rows, 132, emulated_fused_blocks_per_sm, threads);
+  const int64_t cap = list_cap > 0 ? std::min(list_cap, L.list_cap) : L.list_cap;  // (within the buffer)
   TORCH_CHECK(S.smem <= sizeof(fused_smem) && L.smem <= sizeof(fused_smem), "the split forward needs ", S.smem,
               " and ", L.smem, " bytes of shared memory");
   at::Tensor out = at::full(image.sizes(), NAN, image.options());
@@ -437,10 +443,10 @@ std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double base
             hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W, static_cast<float>(baseline),
             F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset, S.counts_offset, landed_p);
       });
-      run_block(kFusedThreads, [&] {
+      run_block(threads, [&] {
         render_split_fill_kernel<img_t, disp_t>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
                                                 simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R,
-                                                L.bands_per_image, L.masks_offset, L.counts_offset);
+                                                L.bands_per_image, L.masks_offset, L.counts_offset, cap);
       });
     });
   });
