@@ -5,6 +5,7 @@
     python benchmarks/sweep_fill.py --modes fused fused:4 fused:6 fused:8    # fused's own bands, then 4, 6, 8 rows
     python benchmarks/sweep_fill.py --modes fused split split::2 split::4    # the split forward, its fill's bands
     python benchmarks/sweep_fill.py --modes split split:::128 split::8:128   # its fill's blocks of 128 threads
+    python benchmarks/sweep_fill.py --modes split::::band split::::rows      # its splat: a warp or a block a row
 
 For each shape, each PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) is timed on the same inputs, the
 variants interleaved over --rounds rounds so that a change of the machine's speed shows in all of them alike:
@@ -13,8 +14,10 @@ Prints a line per shape as soon as it is timed, then a table per direction with 
 thresholds read, each variant's time and its ratio to the first variant (the baseline, pixel by default), and
 the fastest. A variant MODE:ROWS also sets PSEUDOSTEREO_CUDA_BAND_ROWS=ROWS (the own rows of a band of the band,
 fused and split variants; MODE alone leaves it unset, the kernels' own choice), MODE:ROWS:FILL_ROWS also
-PSEUDOSTEREO_CUDA_FILL_ROWS=FILL_ROWS (the split forward's fill bands; ROWS may be empty: split::4), and
-MODE:ROWS:FILL_ROWS:THREADS also PSEUDOSTEREO_CUDA_FILL_THREADS=THREADS (the split fill's block: split:::128).
+PSEUDOSTEREO_CUDA_FILL_ROWS=FILL_ROWS (the split forward's fill bands; ROWS may be empty: split::4),
+MODE:ROWS:FILL_ROWS:THREADS also PSEUDOSTEREO_CUDA_FILL_THREADS=THREADS (the split fill's block: split:::128),
+and MODE:ROWS:FILL_ROWS:THREADS:SPLAT also PSEUDOSTEREO_CUDA_SPLIT_SPLAT=SPLAT (the split forward's splat, band or
+rows: split::::rows).
 bench_render.py stays the benchmark against the reference; this is the tool that sets auto's thresholds.
 """
 from __future__ import annotations
@@ -51,19 +54,22 @@ def parse_shape(text):
 
 
 def parse_mode(text):
-    """MODE, MODE:ROWS, MODE:ROWS:FILL_ROWS or MODE:ROWS:FILL_ROWS:THREADS -> (MODE, ROWS, FILL_ROWS, THREADS, each
-    None where not given): ROWS a band's own rows (PSEUDOSTEREO_CUDA_BAND_ROWS), FILL_ROWS those of the split
-    forward's fill (PSEUDOSTEREO_CUDA_FILL_ROWS), each from 1 to 256 or empty for the kernels' own choice
-    (launch.cuh); THREADS the split fill's block, 128 or 256 (PSEUDOSTEREO_CUDA_FILL_THREADS), or empty."""
+    """MODE[:ROWS[:FILL_ROWS[:THREADS[:SPLAT]]]] -> (MODE, ROWS, FILL_ROWS, THREADS, SPLAT, each None where not
+    given): ROWS a band's own rows (PSEUDOSTEREO_CUDA_BAND_ROWS), FILL_ROWS those of the split forward's fill
+    (PSEUDOSTEREO_CUDA_FILL_ROWS), each from 1 to 256 or empty for the kernels' own choice (launch.cuh); THREADS
+    the split fill's block, 128 or 256 (PSEUDOSTEREO_CUDA_FILL_THREADS), or empty; SPLAT the split forward's
+    splat, band or rows (PSEUDOSTEREO_CUDA_SPLIT_SPLAT), or empty."""
     mode, *settings = text.split(":")
     rows_ok = all(r == "" or (r.isdigit() and 1 <= int(r) <= 256) for r in settings[:2])
     threads_ok = len(settings) < 3 or settings[2] in ("", "128", "256")
-    if len(settings) > 3 or (settings and not any(settings)) or not rows_ok or not threads_ok:
-        raise argparse.ArgumentTypeError("expected MODE, MODE:ROWS, MODE:ROWS:FILL_ROWS or MODE:ROWS:FILL_ROWS:THREADS "
-                                         "with ROWS and FILL_ROWS from 1 to 256 and THREADS 128 or 256 (any of them "
+    splat_ok = len(settings) < 4 or settings[3] in ("", "band", "rows")
+    if len(settings) > 4 or (settings and not any(settings)) or not (rows_ok and threads_ok and splat_ok):
+        raise argparse.ArgumentTypeError("expected MODE[:ROWS[:FILL_ROWS[:THREADS[:SPLAT]]]] with ROWS and FILL_ROWS "
+                                         "from 1 to 256, THREADS 128 or 256 and SPLAT band or rows (any of them "
                                          f"empty), got '{text}'")
     rows, fill_rows, threads = (int(r) if r else None for r in (settings + ["", "", ""])[:3])
-    return mode, rows, fill_rows, threads
+    splat = settings[3] if len(settings) > 3 and settings[3] else None
+    return mode, rows, fill_rows, threads, splat
 
 
 def mode_arg(text):
@@ -73,10 +79,10 @@ def mode_arg(text):
 
 def time_mode(mode, fwd_fns, bwd_fns):
     # read by the op at every call, so also at graph capture
-    fill, rows, fill_rows, threads = parse_mode(mode)
+    fill, rows, fill_rows, threads, splat = parse_mode(mode)
     os.environ["PSEUDOSTEREO_CUDA_FILL"] = fill
     for name, value in (("PSEUDOSTEREO_CUDA_BAND_ROWS", rows), ("PSEUDOSTEREO_CUDA_FILL_ROWS", fill_rows),
-                        ("PSEUDOSTEREO_CUDA_FILL_THREADS", threads)):
+                        ("PSEUDOSTEREO_CUDA_FILL_THREADS", threads), ("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", splat)):
         if value is None:
             os.environ.pop(name, None)
         else:
@@ -114,8 +120,8 @@ def print_table(direction, results, modes):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--modes", nargs="+", default=["pixel", "term", "auto"], type=mode_arg,
-                   help="PSEUDOSTEREO_CUDA_FILL variants, each MODE, MODE:ROWS (PSEUDOSTEREO_CUDA_BAND_ROWS) or "
-                   "MODE:ROWS:FILL_ROWS (PSEUDOSTEREO_CUDA_FILL_ROWS); the first is the baseline of the ratios")
+                   help="PSEUDOSTEREO_CUDA_FILL variants, each MODE[:ROWS[:FILL_ROWS[:THREADS[:SPLAT]]]] (see above); "
+                   "the first is the baseline of the ratios")
     p.add_argument("--shapes", nargs="+", type=parse_shape, default=[parse_shape(s) for s in DEFAULT_SHAPES])
     p.add_argument("--fill-iters", type=int, default=4)
     p.add_argument("--rounds", type=int, default=3)

@@ -217,7 +217,7 @@ def test_emulated_split_forward_matches_cpu_kernel(harness, case, rows, fill_row
         pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, fill_rows, 256, 0), ref)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, fill_rows, 256, 0, False), ref)
 
 
 @pytest.mark.parametrize("fill_threads, list_cap", [(128, 0), (256, 1), (256, 24), (128, 60)])
@@ -231,8 +231,22 @@ def test_emulated_split_fill_blocks_and_short_lists(harness, case, fill_threads,
         pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    out = harness.fwd_split(image, disp, baseline, fill_iters, 0, 3, fill_threads, list_cap)
+    out = harness.fwd_split(image, disp, baseline, fill_iters, 0, 3, fill_threads, list_cap, False)
     assert_forward_bitwise(out, ref)
+
+
+@pytest.mark.parametrize("fill_rows", [0, 3])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_split_forward_rows_splat(harness, case, fill_rows):
+    """The split forward with splat_rows_kernel as its splat (what it runs at wide rows, cuda_split_rows_splat:
+    a block a row, writing each row's landed mask word by word from its warps' ballots and starting the holes as
+    their source pixels) bitwise against the CPU kernel. Outputs start as NaN and the landed masks as all ones."""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
+    if not 1 <= fill_iters <= 8:
+        pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, 0, fill_rows, 256, 0, True), ref)
 
 
 # Rows longer than one batch of the fused forward's splat (32 lanes x kFusedForwardKeyBatch = 512 columns of
@@ -252,7 +266,8 @@ def test_emulated_fused_forward_wide_rows(harness, case, rows):
     image, disp = random_render_inputs(*shape, seed=100 + case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
     assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
-    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows, 256, 0), ref)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows, 256, 0, False), ref)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows, 256, 0, True), ref)
 
 
 @pytest.mark.parametrize("rows", [0, 1, 3, 8])

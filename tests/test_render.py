@@ -592,7 +592,8 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
     fill_iters <= 8 at W <= 2048 up to 8192 rows (B * H; at W <= 640 below 1024 rows from 4), else the one fused
     launch for fill_iters <= 8 at W <= 640 from 1024 to 8192 rows and at W <= 2048 from 1500 to 4096 rows, else
     term's kernels from 8192 rows and pixel's below; the backward runs the one fused launch for fill_iters <= 8 at
-    W <= 2048, else term's kernels from 1536 rows and pixel's below."""
+    W <= 2048, else term's kernels from 1536 rows and pixel's below. At W > 1536 the split forward runs up to
+    16384 rows, with the row splat (also at W > 1024 below 1024 rows; the fused splat elsewhere)."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     from torch.profiler import ProfilerActivity, profile
@@ -617,6 +618,11 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
                                                       ((9, 1024, 64), 4, "term", "fused"),
                                                       ((5, 1024, 1024), 8, "split", "fused"),
                                                       ((1, 64, 2048), 4, "split", "fused"),
+                                                      ((16, 1024, 2048), 4, "split", "fused"),
+                                                      ((17, 1024, 2048), 4, "term", "fused"),
+                                                      ((16, 1024, 1024), 4, "term", "fused"),
+                                                      ((2, 375, 1242), 4, "split", "fused"),
+                                                      ((4, 375, 1242), 4, "split", "fused"),
                                                       ((1, 1000, 64), 1, "pixel", "fused"),
                                                       ((1, 1024, 64), 1, "fused", "fused"),
                                                       ((8, 1024, 64), 1, "fused", "fused"),
@@ -634,7 +640,10 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
         shape = (b, h, w, fill_iters)
         assert ("fill_list_levels_kernel" in fwd) == (fwd_kind == "term"), (shape, fwd)
         assert ("fill_pixel_pass_kernel" in fwd) == (fwd_kind == "pixel"), (shape, fwd)
-        assert ("render_fused_kernel" in fwd) == (fwd_kind in ("fused", "split")), (shape, fwd)
+        # the split forward's splat: splat_rows_kernel from W = 1537, and from 1025 below 1024 rows
+        rows_splat = w > 1536 or (w > 1024 and b * h < 1024)
+        assert ("render_fused_kernel" in fwd) == (fwd_kind == "fused" or (fwd_kind == "split" and not rows_splat)), \
+            (shape, fwd)
         assert ("render_split_fill_kernel" in fwd) == (fwd_kind == "split"), (shape, fwd)
         assert ("render_fused_backward_kernel" in bwd) == (bwd_kind == "fused"), (shape, bwd)
         assert ("fill_backward_term_list_kernel" in bwd) == (bwd_kind == "term"), (shape, bwd)
@@ -675,6 +684,48 @@ def test_cuda_fill_split_is_two_launches_within_its_range(monkeypatch):
             lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, fill_iters))
         if want is not None:
             assert len(bwd) == 1 and "render_fused_backward_kernel" in bwd[0], bwd
+
+
+@pytest.mark.cuda
+def test_cuda_split_splat_by_width_and_setting(monkeypatch):
+    """The split forward's splat (launch.cuh, cuda_split_rows_splat): splat_rows_kernel from W = 1537, and from
+    W = 1025 below 1024 rows (B * H), render_fused_kernel elsewhere, or the one PSEUDOSTEREO_CUDA_SPLIT_SPLAT
+    names (band, rows); both then run render_split_fill_kernel, and at W = 16384 (beyond the fused splat's shared
+    memory) and W = 40000 (the row splat's keys in global memory) the row splat serves too (fill_iters 2: at
+    W = 40000 the fill's masks for 4 passes exceed a block's shared memory). Any other value is an error that
+    names the variable."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "split")
+    band, rows = "render_fused_kernel", "splat_rows_kernel"
+    for (b, h, w), setting, splat in (((2, 5, 96), "", band), ((2, 5, 1024), "", band), ((2, 5, 1025), "", rows),
+                                      ((2, 600, 1242), "", band), ((2, 511, 1242), "", rows),
+                                      ((2, 600, 1537), "", rows), ((2, 5, 2048), "", rows),
+                                      ((2, 5, 96), "rows", rows), ((2, 5, 2048), "band", band),
+                                      ((2, 5, 16384), "", rows), ((2, 5, 40000), "", rows)):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", setting)
+        image, disp = random_render_inputs(b, 3, h, w, seed=w, device="cuda")
+        fwd = pseudostereo_kernel_names(lambda: kernel(image, disp, 1.0, 2))
+        assert len(fwd) == 2 and splat in fwd[0] and "render_split_fill_kernel" in fwd[1], (b, h, w, setting, fwd)
+        cpu = kernel(image.cpu(), disp.cpu(), 1.0, 2)
+        for a, c in zip(kernel(image, disp, 1.0, 2), cpu):
+            torch.testing.assert_close(a.cpu(), c, rtol=0, atol=0, equal_nan=True, msg=f"{b, h, w}, {setting!r}")
+    image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
+    for bad in ("fused", "ROWS", "1"):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", bad)
+        with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_SPLIT_SPLAT must be band or rows"):
+            kernel(image, disp, 1.0, 4)
+
+
+@pytest.mark.cuda
+@pytest.mark.parametrize("splat", ["band", "rows"])
+@pytest.mark.parametrize("case", [0, 3, 4, 5, 6, 10, 12, 13])
+def test_cuda_split_splats_are_bitwise_group(case, splat, monkeypatch):
+    """The split forward with either splat (PSEUDOSTEREO_CUDA_SPLIT_SPLAT) equals group bitwise."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", splat)
+    assert_fill_mode_is_bitwise_group(case, "split", monkeypatch)
 
 
 @pytest.mark.cuda

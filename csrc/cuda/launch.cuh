@@ -31,7 +31,8 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 // PSEUDOSTEREO_CUDA_FILL selects the hole-filling kernels; all compute the same bits (tests/test_render.py):
 //   auto (default, also when unset): per direction, the variant measured fastest for the batch's shape
 //          (cuda_fill_mode below): the forward split for kAutoSplitMinFill <= fill_iters <= kAutoFusedMaxFill at
-//          W <= kAutoSplitWidth up to kAutoSplitRows rows (narrow small batches from kAutoSplitNarrowFill passes),
+//          W <= kAutoSplitWidth up to kAutoSplitRows rows, kAutoSplitWideRows at W > kSplitRowsSplatWidth
+//          (narrow small batches from kAutoSplitNarrowFill passes),
 //          else fused for fill_iters <= kAutoFusedMaxFill at W <=
 //          kAutoFusedNarrowWidth from kAutoFusedForwardRows to kAutoFusedNarrowRows rows and at W <=
 //          kAutoFusedWideWidth from kAutoFusedForwardWideRows to kAutoFusedWideRows rows, else term where
@@ -94,6 +95,28 @@ constexpr int64_t kAutoFusedForwardRows = 1024;
 constexpr int64_t kAutoFusedWideWidth = 2048;
 constexpr int64_t kAutoFusedForwardWideRows = 1500;
 constexpr int64_t kAutoFusedWideRows = 4096;
+// The split forward's splat (render_kernel.cu, render_split): render_fused_kernel<..., true> ("band": a block per
+// band of rows, a warp a row, the warps' z-buffers in one block's shared memory) or splat_rows_kernel ("rows": a
+// block a row, the term mode's splat). PSEUDOSTEREO_CUDA_SPLIT_SPLAT names one; unset or empty, rows for W >
+// kSplitRowsSplatWidth, and for W > kSplitBandSplatWidth below kSplitRowsSplatFewRows rows (B * H), else band.
+// From the H200 sweeps of 2026-12-24 (docs/benchmarks.md, "The split forward's row splat", fill_iters 2, 4 and 8):
+// at W = 2048 the band splat's z-buffers (8 warps x W x 8 bytes, 128 KB) leave one block an SM, and rows took
+// 0.59x band's time at 16x3x1024x2048 (571.5 against 963.5 us) and 0.78-0.90x at 2048 to 8192 rows; at W = 1242
+// rows was faster at 750 rows (42.2 against 44.8 us at 2x3x375x1242) and slower from 1500 (63.4 against 56.0);
+// at W = 512 band was faster from 1024 rows (32.5 against 55.1 us at 8x3x256x512). Read at every call, like the
+// mode.
+constexpr int64_t kSplitBandSplatWidth = 1024;
+constexpr int64_t kSplitRowsSplatWidth = 1536;
+constexpr int64_t kSplitRowsSplatFewRows = 1024;
+inline bool cuda_split_rows_splat(int64_t rows, int64_t W) {
+  const char* v = std::getenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT");
+  if (v == nullptr || *v == '\0')
+    return W > kSplitRowsSplatWidth || (W > kSplitBandSplatWidth && rows < kSplitRowsSplatFewRows);
+  TORCH_CHECK(std::strcmp(v, "band") == 0 || std::strcmp(v, "rows") == 0,
+              "PSEUDOSTEREO_CUDA_SPLIT_SPLAT must be band or rows, got '", v, "'");
+  return std::strcmp(v, "rows") == 0;
+}
+
 // auto's range for the split forward, from the H200 sweep of 2026-12-24 on a0a381d's kernels (docs/benchmarks.md,
 // "auto takes the split forward", sweep_fill.py's 12 shapes, 3 rounds): at fill_iters 4 split was the fastest at
 // every shape of W <= 2048 up to 8192 rows, at 0.82-0.98x auto's time then (2x3x375x1242: 44.2 against pixel's
@@ -108,6 +131,10 @@ constexpr int kAutoSplitMinFill = 2;
 constexpr int kAutoSplitNarrowFill = 4;
 constexpr int64_t kAutoSplitWidth = 2048;
 constexpr int64_t kAutoSplitRows = 8192;
+// ... and up to kAutoSplitWideRows rows where its splat is the row splat by width (W > kSplitRowsSplatWidth, below):
+// at 16x3x1024x2048 (16384 rows) it took 0.70x term's time at fill_iters 4 (571.7 against 815.5 us), 0.78x at 2,
+// 0.64x at 8 (H200, 2026-12-24, docs/benchmarks.md, "The split forward's row splat").
+constexpr int64_t kAutoSplitWideRows = 16384;
 
 // auto's choice among the per-pass variants: also what an auto fused forward or backward falls back to where its
 // band does not fit in a block's shared memory (GPUs with less of it than an H100's).
@@ -125,7 +152,7 @@ inline FillMode cuda_fill_mode(int64_t rows, int64_t W, int F, bool backward) {
   if (cuda_fill_is_auto(v)) {
     if (backward && F <= kAutoFusedMaxFill && W <= kAutoFusedBackwardWidth) return FillMode::kFused;
     if (!backward && F >= kAutoSplitMinFill && F <= kAutoFusedMaxFill && W <= kAutoSplitWidth &&
-        rows <= kAutoSplitRows &&
+        (rows <= kAutoSplitRows || (W > kSplitRowsSplatWidth && rows <= kAutoSplitWideRows)) &&
         !(F < kAutoSplitNarrowFill && W <= kAutoFusedNarrowWidth && rows < kAutoFusedForwardRows))
       return FillMode::kSplit;
     if (!backward && F <= kAutoFusedMaxFill &&

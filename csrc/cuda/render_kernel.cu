@@ -24,7 +24,8 @@
 //      fill_tiles_kernel (fill_tiles.cuh): all passes of a tile in shared memory, from the hole mask.
 //   With PSEUDOSTEREO_CUDA_FILL=fused, render_fused_kernel (fused_forward.cuh) does steps 1 and 2 in one launch, a
 //   block per band of rows that splats its halo rows again. With PSEUDOSTEREO_CUDA_FILL=split, the same kernel
-//   without halo rows does step 1 and writes the landed masks, and render_split_fill_kernel does step 2.
+//   without halo rows (or, at wide rows, splat_rows_kernel) does step 1 and writes the landed masks, and
+//   render_split_fill_kernel does step 2.
 // The backward is in render_backward_kernel.cu (a second translation unit, so the two compile in parallel).
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
@@ -151,8 +152,9 @@ bool render_fused(const at::Tensor& image, const at::Tensor& disparity, at::Tens
   return fits;
 }
 
-// PSEUDOSTEREO_CUDA_FILL=split: the forward in two launches (launch.cuh), render_fused_kernel<..., true> (the
-// splat, with the landed masks) and render_split_fill_kernel (the levels and the passes), when fill_iters and W are
+// PSEUDOSTEREO_CUDA_FILL=split: the forward in two launches (launch.cuh), the splat with the landed masks
+// (render_fused_kernel<..., true>, or splat_rows_kernel at wide rows: cuda_split_rows_splat) and
+// render_split_fill_kernel (the levels and the passes), when fill_iters and W are
 // within the fused kernels' range and both launches' shared memory fits; returns false otherwise. With fill_iters 0
 // the fused forward is the splat alone, so it runs that.
 bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tensor& out, at::Tensor& rdisp,
@@ -179,16 +181,35 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
       const FusedLaunch L = split_fill_launch(
           B, H, W, F, cuda_fill_rows(), sms,
           [&](size_t smem) { return fused_blocks_per_sm(fill, threads, smem, smem_optin); }, threads);
-      if (S.smem > static_cast<size_t>(smem_optin) || L.smem > static_cast<size_t>(smem_optin)) return;
+      const bool rows_splat = cuda_split_rows_splat(B * H, W);
+      if ((!rows_splat && S.smem > static_cast<size_t>(smem_optin)) || L.smem > static_cast<size_t>(smem_optin))
+        return;
       fits = true;
       const int64_t words = (W + 31) / 32;
       const at::Tensor landed = at::empty({B * H * words}, image.options().dtype(at::kInt));
       uint32_t* const landed_p = reinterpret_cast<uint32_t*>(landed.data_ptr<int>());
-      const int64_t splat_grid = fused_grid(splat, S.smem, smem_optin, kFusedThreads, S.bands, sms);
-      splat<<<splat_grid, kFusedThreads, S.smem, stream>>>(
-          image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-          hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W, static_cast<float>(baseline),
-          F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset, S.counts_offset, landed_p);
+      if (rows_splat) {  // the term mode's splat, which also writes the landed masks and starts holes as sources
+        // the kernel's static shared memory (row_holes) comes out of the same limit; the won bits are always there
+        const bool use_smem = splat_smem_bytes(W, true) + 16 <= static_cast<size_t>(smem_optin);
+        at::Tensor scratch;
+        if (!use_smem) scratch = at::empty({B * H * W}, image.options().dtype(at::kLong));
+        auto rows_kernel = splat_rows_kernel_for<img_t, disp_t>(W);
+        const size_t smem = splat_smem_bytes(W, use_smem);
+        if (smem > 48 * 1024) allow_optin_smem(rows_kernel);
+        const int threads_rows = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
+        rows_kernel<<<std::min<int64_t>(B * H, int64_t(1) << 20), threads_rows, smem, stream>>>(
+            image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+            hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr,
+            use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), nullptr, nullptr,
+            nullptr, B * H, C, H, W, static_cast<float>(baseline), true, F, landed_p);
+      } else {
+        const int64_t splat_grid = fused_grid(splat, S.smem, smem_optin, kFusedThreads, S.bands, sms);
+        splat<<<splat_grid, kFusedThreads, S.smem, stream>>>(
+            image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+            hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W,
+            static_cast<float>(baseline), F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset,
+            S.counts_offset, landed_p);
+      }
       C10_CUDA_KERNEL_LAUNCH_CHECK();
       const int64_t grid = fused_grid(fill, L.smem, smem_optin, threads, L.bands, sms);
       const at::Tensor simg = at::empty({grid * 2 * (F - 1) * C * W}, image.options());
@@ -269,7 +290,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
     using img_t = scalar_t;
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_cuda_disp", [&] {
       using disp_t = scalar_t;
-      auto kernel = splat_rows_kernel<img_t, disp_t>;
+      auto kernel = splat_rows_kernel_for<img_t, disp_t>(W);
       const size_t smem = splat_smem_bytes(W, use_smem);
       if (smem > 48 * 1024)
         allow_optin_smem(kernel);
@@ -279,7 +300,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
           (tiles || bits || use_band) ? nullptr : level.data_ptr<uint8_t>(),
           use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()),
           lists ? hl.list.data_ptr<int>() : nullptr, lists ? hl.count.data_ptr<int>() : nullptr,
-          lists ? hd.data_ptr<uint8_t>() : nullptr, rows, C, H, W, static_cast<float>(baseline), !bits, F);
+          lists ? hd.data_ptr<uint8_t>() : nullptr, rows, C, H, W, static_cast<float>(baseline), !bits, F,
+          nullptr);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
       if (bits) {
         const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, F);

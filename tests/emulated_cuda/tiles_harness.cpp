@@ -288,12 +288,12 @@ Splat run_splat(const at::Tensor& image, const at::Tensor& disp, double baseline
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
       using disp_t = scalar_t;
       run_block(threads, [&] {
-        splat_rows_kernel<img_t, disp_t>(
+        splat_rows_kernel_for<img_t, disp_t>(W)(
             image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), S.out.data_ptr<img_t>(), S.rdisp.data_ptr<disp_t>(),
             S.hole.data_ptr<bool>(), S.valid.data_ptr<bool>(), S.level.data_ptr<uint8_t>(),
             use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()),
             lists ? S.hole_list.data_ptr<int>() : nullptr, lists ? S.hole_count.data_ptr<int>() : nullptr,
-            hd ? S.hd.data_ptr<uint8_t>() : nullptr, rows, C, H, W, static_cast<float>(baseline), true, S.F);
+            hd ? S.hd.data_ptr<uint8_t>() : nullptr, rows, C, H, W, static_cast<float>(baseline), true, S.F, nullptr);
       });
     });
   });
@@ -408,9 +408,11 @@ std::vector<at::Tensor> fwd_fused(at::Tensor image, at::Tensor disp, double base
 // fused_launch's or split_fill_launch's choice for 132 SMs when 0). Outputs and scratch start as NaN and the landed
 // masks as all ones, so an entry left unwritten shows. fill_iters must be at least 1. fill_threads: the fill's
 // block, 256 or 128 (kSplitFillSmallThreads); list_cap > 0: pass lists of at most that many entries instead of the
-// launch's (so that levels overflow them and their passes run from the mask words).
+// launch's (so that levels overflow them and their passes run from the mask words); rows_splat: splat_rows_kernel
+// (a block a row, keys in shared memory where they fit smem_keys, else in global scratch) as the splat instead.
 std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters,
-                                  int64_t rows, int64_t fill_rows, int64_t fill_threads, int64_t list_cap) {
+                                  int64_t rows, int64_t fill_rows, int64_t fill_threads, int64_t list_cap,
+                                  bool rows_splat) {
   check_render_inputs(image, disp, baseline, fill_iters);
   image = image.contiguous();
   disp = disp.contiguous();
@@ -422,8 +424,8 @@ std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double base
   const int threads = static_cast<int>(fill_threads);
   const FusedLaunch L = split_fill_launch(B, H, W, F, fill_rows, 132, emulated_fused_blocks_per_sm, threads);
   const int64_t cap = list_cap > 0 ? std::min(list_cap, L.list_cap) : L.list_cap;  // (within the buffer)
-  TORCH_CHECK(S.smem <= sizeof(fused_smem) && L.smem <= sizeof(fused_smem), "the split forward needs ", S.smem,
-              " and ", L.smem, " bytes of shared memory");
+  TORCH_CHECK((rows_splat || S.smem <= sizeof(fused_smem)) && L.smem <= sizeof(fused_smem),
+              "the split forward needs ", S.smem, " and ", L.smem, " bytes of shared memory");
   at::Tensor out = at::full(image.sizes(), NAN, image.options());
   at::Tensor rdisp = at::full(disp.sizes(), NAN, disp.options());
   at::Tensor hole = at::ones(disp.sizes(), disp.options().dtype(at::kBool));
@@ -437,12 +439,25 @@ std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double base
     using img_t = scalar_t;
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
       using disp_t = scalar_t;
-      run_block(kFusedThreads, [&] {
-        render_fused_kernel<img_t, disp_t, true>(
-            image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-            hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W, static_cast<float>(baseline),
-            F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset, S.counts_offset, landed_p);
-      });
+      if (rows_splat) {  // splat_rows_kernel as render_split launches it at wide rows
+        const bool use_smem = splat_smem_bytes(W, true) <= sizeof(smem_keys);
+        at::Tensor scratch = at::full({use_smem ? 0 : B * H * W}, -1, image.options().dtype(at::kLong));
+        run_block(static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32)), [&] {
+          splat_rows_kernel_for<img_t, disp_t>(W)(
+              image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+              hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr,
+              use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), nullptr,
+              nullptr, nullptr, B * H, C, H, W, static_cast<float>(baseline), true, F, landed_p);
+        });
+      } else {
+        run_block(kFusedThreads, [&] {
+          render_fused_kernel<img_t, disp_t, true>(
+              image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+              hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W,
+              static_cast<float>(baseline), F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset,
+              S.counts_offset, landed_p);
+        });
+      }
       run_block(threads, [&] {
         render_split_fill_kernel<img_t, disp_t>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
                                                 simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R,
