@@ -50,6 +50,8 @@
 namespace pseudostereo {
 namespace {
 
+static_assert(kThreads <= kSplatRowsMaxThreads, "splat_rows_kernel's launch bound is below its launches' blocks");
+
 // Pass k at the unfilled pixel with flat index i over B*H*W: the mean of its neighbours filled before pass k, or,
 // in the last pass, the source pixel when none is.
 template <typename img_t, typename disp_t>

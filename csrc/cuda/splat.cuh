@@ -30,17 +30,24 @@ inline size_t splat_smem_bytes(int64_t W, bool keys_in_smem) {
 // docs/benchmarks.md, "The split forward's row splat") it took the term forward at 16x3x1024x2048 from 882.9 to
 // 816.6 us (the splat 568 -> 512 us) and 4 columns 837.2; at W = 512 it was 1.22x slower than 1 (93.9 against
 // 77.0 us at 8x3x256x512: 72 registers a thread against 40 leave half the blocks an SM, for 2 columns a thread).
+// Launched with at most kSplatRowsMaxThreads threads a block (render_kernel.cu: min(kThreads, W rounded up to 32)),
+// the 8-column instance bounded to 4 blocks an SM (64 registers a thread, no spills, sm_90), the 1-column one to 6
+// (36, as without a bound): with the bound the 8-column forward took 0.912x its time at 16x3x1024x2048 on an H200
+// (519.1 against 569.3 us under auto), 0.918x at 4x3x1024x2048, 0.976x at 2x3x375x1242 (docs/benchmarks.md, "The
+// split forward's row splat").
 constexpr int kSplatRowsBatch = 8;
 constexpr int64_t kSplatRowsBatchWidth = 1024;
+constexpr int kSplatRowsMaxThreads = 256;
 
 template <typename img_t, typename disp_t, int kBatch>
-__global__ void splat_rows_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
-                                  img_t* __restrict__ out, disp_t* __restrict__ rdisp, bool* __restrict__ hole,
-                                  bool* __restrict__ valid, uint8_t* __restrict__ level,
-                                  unsigned long long* __restrict__ gkeys, int* __restrict__ hole_list,
-                                  int* __restrict__ hole_count, uint8_t* __restrict__ hd, int64_t rows, int64_t C,
-                                  int64_t H, int64_t W, float baseline, bool write_holes, int F,
-                                  uint32_t* __restrict__ landed_out) {
+__global__ void __launch_bounds__(kSplatRowsMaxThreads, kBatch > 1 ? 4 : 6)
+splat_rows_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
+                  img_t* __restrict__ out, disp_t* __restrict__ rdisp, bool* __restrict__ hole,
+                  bool* __restrict__ valid, uint8_t* __restrict__ level,
+                  unsigned long long* __restrict__ gkeys, int* __restrict__ hole_list,
+                  int* __restrict__ hole_count, uint8_t* __restrict__ hd, int64_t rows, int64_t C,
+                  int64_t H, int64_t W, float baseline, bool write_holes, int F,
+                  uint32_t* __restrict__ landed_out) {
   extern __shared__ unsigned long long smem_keys[];
   PS_BLOCK_SHARED int row_holes;  // hole_list: the entries of this row so far
   const int64_t HW = H * W;
