@@ -73,10 +73,29 @@ def harness(tmp_path_factory):
             os.environ["LD_PRELOAD"] = preload
 
 
+@pytest.mark.parametrize("setting", [None, "", "band", "rows"])
+def test_split_splat_by_width_and_rows(harness, setting, monkeypatch):
+    """The split forward's splat (launch.cuh's cuda_split_rows_splat, compiled for the host): unset or empty, the
+    row splat at W > 1536 and at W > 1024 below 1024 rows (B * H), the fused splat elsewhere; else the one
+    PSEUDOSTEREO_CUDA_SPLIT_SPLAT names. Another value is an error that names the variable."""
+    if setting is None:
+        monkeypatch.delenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", raising=False)
+    else:
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", setting)
+    for rows, w, want in ((1, 64, "band"), (1 << 20, 1024, "band"), (1, 1024, "band"), (1023, 1025, "rows"),
+                          (1024, 1025, "band"), (750, 1242, "rows"), (1500, 1242, "band"), (1 << 20, 1536, "band"),
+                          (1, 1537, "rows"), (1 << 20, 1537, "rows"), (16384, 2048, "rows"), (1, 65535, "rows")):
+        assert harness.split_splat(rows, w) == (setting or want), (rows, w)
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", "fused")
+    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_SPLIT_SPLAT must be band or rows, got 'fused'"):
+        harness.split_splat(16, 2048)
+
+
 @pytest.mark.parametrize("setting", [None, "", "auto"])
 def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
     """The CUDA default, auto (launch.cuh's own function, compiled for the host): the forward picks split for
-    2 <= fill_iters <= 8 at W <= 2048 up to 8192 rows (B * H; at W <= 640 below 1024 rows from 4), else fused for
+    2 <= fill_iters <= 8 at W <= 2048 up to 8192 rows (B * H; at W <= 640 below 1024 rows from 4; at W > 1536 up
+    to 16384), else fused for
     fill_iters <= 8 at W <= 640 from 1024 to 8192 rows and at W <= 2048 from 1500 to 4096 rows, else term from
     kAutoTermRowsForward = 8192 rows and pixel below; the backward picks fused for fill_iters <= 8 at W <= 2048,
     else term from kAutoTermRowsBackward = 1536 rows and pixel below."""
@@ -90,7 +109,10 @@ def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
     for rows, w, f, fwd in ((1, 64, 4, "split"), (1023, 512, 4, "split"), (2048, 512, 2, "split"),
                             (4096, 512, 4, "split"), (8192, 640, 8, "split"), (8192, 2048, 3, "split"),
                             (750, 1242, 4, "split"), (1, 2048, 8, "split"), (8193, 512, 4, "term"),
-                            (8193, 512, 2, "term"), (16384, 2048, 4, "term"), (1 << 40, 64, 4, "term"),
+                            (8193, 512, 2, "term"), (1 << 40, 64, 4, "term"),
+                            # wide rows (the row splat's): split up to 16384 rows
+                            (16384, 2048, 4, "split"), (16384, 1537, 2, "split"), (16385, 2048, 4, "term"),
+                            (16384, 1536, 4, "term"), (8193, 1242, 4, "term"), (16384, 2048, 1, "term"),
                             (4096, 512, 9, "pixel"), (8192, 512, 16, "term"), (1500, 2049, 4, "pixel"),
                             # narrow small batches below 4 passes: the old choice (pixel)
                             (1023, 640, 2, "pixel"), (256, 512, 3, "pixel"), (256, 512, 4, "split"),
