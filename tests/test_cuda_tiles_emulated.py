@@ -77,7 +77,7 @@ def harness(tmp_path_factory):
 def test_split_splat_by_width_and_rows(harness, setting, monkeypatch):
     """The split forward's splat (launch.cuh's cuda_split_rows_splat, compiled for the host): unset or empty, the
     row splat at W > 1536 and at W > 1024 below 1024 rows (B * H), the fused splat elsewhere; else the one
-    PSEUDOSTEREO_CUDA_SPLIT_SPLAT names. Another value is an error that names the variable."""
+    PSEUDOSTEREO_CUDA_SPLIT_SPLAT names (another value: test_split_splat_unknown_is_an_error)."""
     if setting is None:
         monkeypatch.delenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", raising=False)
     else:
@@ -86,9 +86,16 @@ def test_split_splat_by_width_and_rows(harness, setting, monkeypatch):
                           (1024, 1025, "band"), (750, 1242, "rows"), (1500, 1242, "band"), (1 << 20, 1536, "band"),
                           (1, 1537, "rows"), (1 << 20, 1537, "rows"), (16384, 2048, "rows"), (1, 65535, "rows")):
         assert harness.split_splat(rows, w) == (setting or want), (rows, w)
-    monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", "fused")
-    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_SPLIT_SPLAT must be band or rows, got 'fused'"):
-        harness.split_splat(16, 2048)
+
+
+def test_split_splat_unknown_is_an_error(harness, monkeypatch):
+    if os.environ.get("PSEUDOSTEREO_EMULATION_SANITIZER") == "address":
+        # as in test_fill_mode_unknown_is_an_error: not a finding of the check
+        pytest.skip("a C++ throw aborts under the preloaded AddressSanitizer runtime")
+    for bad in ("fused", "Rows", "rows "):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", bad)
+        with pytest.raises(RuntimeError, match=f"PSEUDOSTEREO_CUDA_SPLIT_SPLAT must be band or rows, got '{bad}'"):
+            harness.split_splat(16, 2048)
 
 
 @pytest.mark.parametrize("setting", [None, "", "auto"])
