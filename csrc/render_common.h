@@ -30,6 +30,26 @@
 #define PS_UNROLL
 #endif
 
+// Programmatic dependent launch (sm_90 and later; no-ops elsewhere and on the host): a kernel launched with
+// cudaLaunchAttributeProgrammaticStreamSerialization may start once every block of the kernel before it has called
+// pdl_launch_dependents (or ended), and pdl_wait returns once that kernel has ended and its writes are visible. A
+// kernel calls pdl_launch_dependents at its start only where the next kernel waits before it reads anything.
+#if defined(__CUDACC__)
+__device__ __forceinline__ void pdl_launch_dependents() {
+#if defined(__CUDA_ARCH__) && __CUDA_ARCH__ >= 900
+  asm volatile("griddepcontrol.launch_dependents;" ::: "memory");
+#endif
+}
+__device__ __forceinline__ void pdl_wait() {
+#if defined(__CUDA_ARCH__) && __CUDA_ARCH__ >= 900
+  asm volatile("griddepcontrol.wait;" ::: "memory");
+#endif
+}
+#else
+inline void pdl_launch_dependents() {}
+inline void pdl_wait() {}
+#endif
+
 namespace pseudostereo {
 
 constexpr uint8_t kUnfilled = 255;

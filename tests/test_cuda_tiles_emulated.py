@@ -73,6 +73,23 @@ def harness(tmp_path_factory):
             os.environ["LD_PRELOAD"] = preload
 
 
+def test_pdl_setting(harness, monkeypatch):
+    """PSEUDOSTEREO_CUDA_PDL (launch.cuh's cuda_pdl, compiled for the host): unset or empty, the split fill is a
+    dependent launch; 0 turns that off, 1 on; another value is an error that names the variable."""
+    for setting, want in ((None, True), ("", True), ("0", False), ("1", True)):
+        if setting is None:
+            monkeypatch.delenv("PSEUDOSTEREO_CUDA_PDL", raising=False)
+        else:
+            monkeypatch.setenv("PSEUDOSTEREO_CUDA_PDL", setting)
+        assert harness.pdl() is want, setting
+    if os.environ.get("PSEUDOSTEREO_EMULATION_SANITIZER") == "address":
+        return  # as in test_split_splat_unknown_is_an_error: a C++ throw aborts under the preloaded ASan runtime
+    for bad in ("2", "on", "1 "):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_PDL", bad)
+        with pytest.raises(RuntimeError, match=f"PSEUDOSTEREO_CUDA_PDL must be 0 or 1, got '{bad}'"):
+            harness.pdl()
+
+
 @pytest.mark.parametrize("setting", [None, "", "band", "rows"])
 def test_split_splat_by_width_and_rows(harness, setting, monkeypatch):
     """The split forward's splat (launch.cuh's cuda_split_rows_splat, compiled for the host): unset or empty, the

@@ -718,6 +718,44 @@ def test_cuda_split_splat_by_width_and_setting(monkeypatch):
 
 
 @pytest.mark.cuda
+@pytest.mark.parametrize("pdl", ["0", "1"])
+@pytest.mark.parametrize("splat", ["band", "rows"])
+@pytest.mark.parametrize("case", [0, 3, 5, 12, 13])
+def test_cuda_split_dependent_launch_is_bitwise_group(case, splat, pdl, monkeypatch):
+    """The split forward's fill as a dependent launch of the splat and as a plain one (PSEUDOSTEREO_CUDA_PDL), after
+    either splat, equals group bitwise; also when captured and replayed in a CUDA graph, as bench_render.py times
+    it."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_PDL", pdl)
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", splat)
+    assert_fill_mode_is_bitwise_group(case, "split", monkeypatch)
+    image, disp = random_render_inputs(4, 3, 64, 512, seed=case, device="cuda")
+    want = kernel(image, disp, 1.0, 4)
+    graph = torch.cuda.CUDAGraph()
+    with torch.cuda.graph(graph):
+        got = kernel(image, disp, 1.0, 4)
+    for _ in range(3):
+        for g in got:
+            g.zero_()
+        graph.replay()
+        torch.cuda.synchronize()
+        for a, b in zip(got, want):
+            torch.testing.assert_close(a, b, rtol=0, atol=0, equal_nan=True)
+
+
+@pytest.mark.cuda
+def test_cuda_pdl_unknown_is_an_error(monkeypatch):
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "split")
+    image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_PDL", "yes")
+    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_PDL must be 0 or 1, got 'yes'"):
+        kernel(image, disp, 1.0, 4)
+
+
+@pytest.mark.cuda
 @pytest.mark.parametrize("splat", ["band", "rows"])
 @pytest.mark.parametrize("case", [0, 3, 4, 5, 6, 10, 12, 13])
 def test_cuda_split_splats_are_bitwise_group(case, splat, monkeypatch):

@@ -361,72 +361,82 @@ __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, co
     if (kCapped) limit = cap - (listed ? n : 0);  // level k + 1's space
     const uint32_t* const lk = FusedMasks::listed(list, cap, k % 2 == 1, n);
     // the mean of the level-(k-1) neighbours of the level-k pixel at row index r, column x
-    auto fill_pixel = [&](int64_t r, int64_t x) {
+    auto fill_pixel = [&](int r, int x) {
       const int64_t y = l0 + r;
       const uint32_t m = D.neighbours_with_level(k - 1, r, x);
-      // The neighbours' values, from three rows y - 1, y, y + 1. Per row, the address of plane c0 and the stride
-      // between planes, so that a batch of planes costs one address per neighbour. The planes go in batches of
-      // kFusedPlaneBatch, the disparity with the first, and every load of a batch is issued before its stores: a
-      // store to `out` may alias a later load as far as the compiler knows, so one plane at a time waited for
-      // memory once per plane (no value is read in the pass that writes it).
       const int n_nb = popcount8(m);
-      for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += kFusedPlaneBatch) {
-        const img_t* irow[3];
-        const disp_t* drow[3];
-        unsigned via_winner = 0u, in_scratch = 0u;  // bit ry
-        PS_UNROLL
-        for (int ry = 0; ry < 3; ++ry) {
-          const int64_t yy = y + ry - 1;
-          if (band.dist(yy) != 0 && k == 1) {
-            irow[ry] = (kViaWinners ? image : out) + (b * C + c0) * HW + yy * W;
-            drow[ry] = (kViaWinners ? disp : rdisp) + b * HW + yy * W;
-            if (kViaWinners) via_winner |= 1u << ry;
-          } else {
-            irow[ry] = band.row(out, simg, blockIdx.x, C, c0, H, W, yy);
-            drow[ry] = band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, yy);
-            if (band.dist(yy) != 0) in_scratch |= 1u << ry;
+      // The neighbours' values, from three rows y - 1, y, y + 1. The planes go in rounds (all C of them for C == 3
+      // and C == 1, np: std::integral_constant<int, C>, else kFusedPlaneBatch a round), the disparity with the
+      // first, and every load of a round is issued before its stores: a store to `out` may alias a later load as
+      // far as the compiler knows (no value is read in the pass that writes it). Each row's plane pointers are set
+      // once, so that a neighbour's load is its pointer and a 32-bit column: with 64-bit offsets per load and the
+      // planes' bounds tested at run time, a pixel took about 700 instructions (sm_90), most of a pass's time.
+      auto round = [&](auto np) {
+        constexpr int NP = decltype(np)::value;
+        constexpr int NB = NP > 0 ? NP : kFusedPlaneBatch;  // the planes of a round
+        for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += NB) {
+          const img_t* prow[3][NB];
+          const disp_t* drow[3];
+          bool via_winner[3];
+          PS_UNROLL
+          for (int ry = 0; ry < 3; ++ry) {
+            const int64_t yy = y + ry - 1;
+            // a landed halo pixel (k == 1) is read from the image at its winner's column (kViaWinners) or from the
+            // outputs; a filled one from the scratch; an own pixel from the outputs (rows outside the image are
+            // never read: m has no bits there)
+            const bool landed_halo = band.dist(yy) != 0 && k == 1;
+            via_winner[ry] = kViaWinners && landed_halo;
+            const img_t* const base = landed_halo ? (kViaWinners ? image : out) + (b * C + c0) * HW + yy * W
+                                                  : band.row(out, simg, blockIdx.x, C, c0, H, W, yy);
+            const int64_t stride = !landed_halo && band.dist(yy) != 0 ? W : HW;
+            PS_UNROLL
+            for (int p = 0; p < NB; ++p) prow[ry][p] = base + p * stride;
+            drow[ry] = landed_halo ? (kViaWinners ? disp : rdisp) + b * HW + yy * W
+                                   : band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, yy);
           }
-        }
-        // every neighbour's loads first, then the sums in neighbour order: with a neighbour's loads and adds in
-        // one branch (a neighbour absent from m skipped), each add waited for its loads before the next
-        // neighbour's were issued, so a hole paid one dependent round trip per neighbour
-        img_t v[8][kFusedPlaneBatch];
-        disp_t vd[8];
-        PS_UNROLL
-        for (int i = 0; i < 8; ++i) {
-          const bool on = (m >> i) & 1u;
-          const int ry = nb_dy(i) + 1;
-          const int64_t xx = x + nb_dx(i);
-          const int64_t col =
-              on && ((via_winner >> ry) & 1u) ? static_cast<int64_t>(winner_row(y + ry - 1)[xx]) : xx;
-          const int64_t stride = (in_scratch >> ry) & 1u ? W : HW;
+          // every neighbour's loads first, then the sums in neighbour order: with a neighbour's loads and adds in
+          // one branch (a neighbour absent from m skipped), each add waited for its loads before the next
+          // neighbour's were issued, so a hole paid one dependent round trip per neighbour
+          img_t v[8][NB];
+          disp_t vd[8];
           PS_UNROLL
-          for (int p = 0; p < kFusedPlaneBatch; ++p) v[i][p] = on && c0 + p < C ? irow[ry][col + p * stride] : img_t(0);
-          vd[i] = on && c0 == 0 ? drow[ry][col] : disp_t(0);
-        }
-        img_acc s[kFusedPlaneBatch];
-        PS_UNROLL
-        for (int p = 0; p < kFusedPlaneBatch; ++p) s[p] = img_acc(0);
-        disp_acc sd = disp_acc(0);
-        PS_UNROLL
-        for (int i = 0; i < 8; ++i) {
-          if (!((m >> i) & 1u)) continue;
+          for (int i = 0; i < 8; ++i) {
+            const bool on = (m >> i) & 1u;
+            const int ry = nb_dy(i) + 1;
+            const int xx = x + nb_dx(i);
+            const int col = on && via_winner[ry] ? static_cast<int>(winner_row(y + ry - 1)[xx]) : xx;
+            PS_UNROLL
+            for (int p = 0; p < NB; ++p) v[i][p] = on && (NP > 0 || c0 + p < C) ? prow[ry][p][col] : img_t(0);
+            vd[i] = on && c0 == 0 ? drow[ry][col] : disp_t(0);
+          }
+          img_acc s[NB];
           PS_UNROLL
-          for (int p = 0; p < kFusedPlaneBatch; ++p)
-            if (c0 + p < C) s[p] += static_cast<img_acc>(v[i][p]);
-          if (c0 == 0) sd += static_cast<disp_acc>(vd[i]);
+          for (int p = 0; p < NB; ++p) s[p] = img_acc(0);
+          disp_acc sd = disp_acc(0);
+          PS_UNROLL
+          for (int i = 0; i < 8; ++i) {
+            if (!((m >> i) & 1u)) continue;
+            PS_UNROLL
+            for (int p = 0; p < NB; ++p)
+              if (NP > 0 || c0 + p < C) s[p] += static_cast<img_acc>(v[i][p]);
+            if (c0 == 0) sd += static_cast<disp_acc>(vd[i]);
+          }
+          img_t* const dst = band.row(out, simg, blockIdx.x, C, c0, H, W, y);
+          const int64_t dst_stride = band.dist(y) != 0 ? W : HW;
+          PS_UNROLL
+          for (int p = 0; p < NB; ++p)
+            if (NP > 0 || c0 + p < C)
+              dst[p * dst_stride + x] = static_cast<img_t>(s[p] / static_cast<img_acc>(n_nb));
+          if (c0 == 0)
+            band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] =
+                static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
         }
-        PS_UNROLL
-        for (int p = 0; p < kFusedPlaneBatch; ++p)
-          if (c0 + p < C)
-            band.row(out, simg, blockIdx.x, C, c0 + p, H, W, y)[x] =
-                static_cast<img_t>(s[p] / static_cast<img_acc>(n_nb));
-        if (c0 == 0)
-          band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] = static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
-      }
+      };
+      fused_with_planes(C, round);
     };
     if (listed) {
-      for (int j = threadIdx.x; j < n; j += blockDim.x) fill_pixel(lk[j] >> 16, lk[j] & 0xffffu);
+      for (int j = threadIdx.x; j < n; j += blockDim.x)
+        fill_pixel(static_cast<int>(lk[j] >> 16), static_cast<int>(lk[j] & 0xffffu));
     } else if (kCapped) {
       // (32-bit indices, as in FusedMasks::grow)
       const int nwords = static_cast<int>(D.n_rows * D.words), nw = static_cast<int>(D.words);
@@ -462,6 +472,7 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
   const int warps = blockDim.x / 32, warp = threadIdx.x / 32, lane = threadIdx.x & 31;
   unsigned long long* const keys = all_keys + warp * W;
   const int64_t HW = H * W, words = (W + 31) / 32;
+  if (kSplit) pdl_launch_dependents();  // the fill launch waits for this launch's end before it reads anything
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
     // rows [l0, l1): the band's own rows [y0, y1) and F more on each side (none with kSplit), within the image
     const int reach = kSplit ? 0 : F;
@@ -627,6 +638,7 @@ render_split_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t
   uint32_t* const masks = reinterpret_cast<uint32_t*>(fused_smem + masks_offset);
   int* const counts = reinterpret_cast<int*>(fused_smem + counts_offset);
   const int64_t words = (W + 31) / 32;
+  pdl_wait();  // the splat launch's outputs and landed masks (a no-op unless launched as a dependent launch)
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
     const Band band(g, bands_per_image, R, H, F, F - 1);
     const FusedMasks D{masks, band.l1 - band.l0, words, W};

@@ -167,6 +167,8 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
   int smem_optin = 0, sms = 0;
   C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, image.get_device()));
   C10_CUDA_CHECK(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, image.get_device()));
+  int major = 0;
+  C10_CUDA_CHECK(cudaDeviceGetAttribute(&major, cudaDevAttrComputeCapabilityMajor, image.get_device()));
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
   bool fits = false;
   AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "render_split_image", [&] {
@@ -216,10 +218,24 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
       const int64_t grid = fused_grid(fill, L.smem, smem_optin, threads, L.bands, sms);
       const at::Tensor simg = at::empty({grid * 2 * (F - 1) * C * W}, image.options());
       const at::Tensor sdisp = at::empty({grid * 2 * (F - 1) * W}, disparity.options());
-      fill<<<grid, threads, L.smem, stream>>>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-                                              simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R,
-                                              L.bands_per_image, L.masks_offset, L.counts_offset, L.list_cap);
-      C10_CUDA_KERNEL_LAUNCH_CHECK();
+      // a programmatic dependent launch where the device has them (cuda_pdl, launch.cuh): the fill's blocks wait
+      // in the kernel (pdl_wait) for the splat's writes
+      cudaLaunchConfig_t config = {};
+      config.gridDim = dim3(static_cast<unsigned>(grid));
+      config.blockDim = dim3(static_cast<unsigned>(threads));
+      config.dynamicSmemBytes = L.smem;
+      config.stream = stream;
+      cudaLaunchAttribute attribute = {};
+      attribute.id = cudaLaunchAttributeProgrammaticStreamSerialization;
+      attribute.val.programmaticStreamSerializationAllowed = 1;
+      if (major >= 9 && cuda_pdl()) {
+        config.attrs = &attribute;
+        config.numAttrs = 1;
+      }
+      C10_CUDA_CHECK(cudaLaunchKernelEx(&config, fill, static_cast<const uint32_t*>(landed_p), out.data_ptr<img_t>(),
+                                        rdisp.data_ptr<disp_t>(), simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B,
+                                        C, H, W, F, L.R, L.bands_per_image, L.masks_offset, L.counts_offset,
+                                        L.list_cap));
     });
   });
   return fits;

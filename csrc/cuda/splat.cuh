@@ -55,6 +55,8 @@ splat_rows_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ di
   // the row's won bits (splat_smem_bytes), after the keys when they are in shared memory: bit x of word x / 32 is
   // set when source x won its target, which makes it valid
   uint32_t* const won = reinterpret_cast<uint32_t*>(gkeys ? smem_keys : smem_keys + W);
+  // the split forward's fill (landed_out set) waits for this launch's end before it reads anything
+  if (landed_out != nullptr) pdl_launch_dependents();
   for (int64_t r = blockIdx.x; r < rows; r += gridDim.x) {
     unsigned long long* keys = gkeys ? gkeys + r * W : smem_keys;
     const int64_t b = r / H, y = r - b * H;

@@ -560,10 +560,12 @@ std::string fill_mode(int64_t rows, int64_t W, int F, bool backward) {
 
 // The split forward's splat launch.cuh's cuda_split_rows_splat picks, by name (from PSEUDOSTEREO_CUDA_SPLIT_SPLAT).
 std::string split_splat(int64_t rows, int64_t W) { return cuda_split_rows_splat(rows, W) ? "rows" : "band"; }
+bool pdl() { return cuda_pdl(); }
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fill_mode", &fill_mode);
   m.def("split_splat", &split_splat);
+  m.def("pdl", &pdl);
   m.def("fwd", &fwd);
   m.def("bwd", &bwd);
   m.def("bwd_term", &bwd_term);
