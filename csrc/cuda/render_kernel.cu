@@ -154,6 +154,31 @@ bool render_fused(const at::Tensor& image, const at::Tensor& disparity, at::Tens
   return fits;
 }
 
+// splat_rows_kernel (step 1) over the B * H rows, a block a row (at most 2^20 blocks, each looping over rows), with
+// the row's z-buffer keys in shared memory when they fit the block's opt-in limit (the kernel's static shared
+// memory, row_holes, comes out of the same limit; the won bits are always there), else in global scratch. level,
+// the hole lists, hd and landed_out are the kernel's (nullptr where the caller's fill does not want them).
+template <typename img_t, typename disp_t>
+void launch_splat_rows(const at::Tensor& image, const at::Tensor& disparity, at::Tensor& out, at::Tensor& rdisp,
+                       at::Tensor& hole, at::Tensor& valid, uint8_t* level, int* hole_list, int* hole_count,
+                       uint8_t* hd, double baseline, bool write_holes, int F, uint32_t* landed_out, int smem_optin,
+                       cudaStream_t stream) {
+  const int64_t C = image.size(1), H = image.size(2), W = image.size(3), rows = image.size(0) * H;
+  const bool use_smem = splat_smem_bytes(W, true) + 16 <= static_cast<size_t>(smem_optin);
+  at::Tensor scratch;
+  if (!use_smem) scratch = at::empty({rows * W}, image.options().dtype(at::kLong));
+  auto kernel = splat_rows_kernel_for<img_t, disp_t>(W);
+  const size_t smem = splat_smem_bytes(W, use_smem);
+  if (smem > 48 * 1024) allow_optin_smem(kernel);
+  const int threads = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
+  kernel<<<std::min<int64_t>(rows, int64_t(1) << 20), threads, smem, stream>>>(
+      image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+      hole.data_ptr<bool>(), valid.data_ptr<bool>(), level,
+      use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), hole_list, hole_count,
+      hd, rows, C, H, W, static_cast<float>(baseline), write_holes, F, landed_out);
+  C10_CUDA_KERNEL_LAUNCH_CHECK();
+}
+
 // PSEUDOSTEREO_CUDA_FILL=split: the forward in two launches (launch.cuh), the splat with the landed masks
 // (render_fused_kernel<..., true>, or splat_rows_kernel at wide rows: cuda_split_rows_splat) and
 // render_split_fill_kernel (the levels and the passes), when fill_iters and W are
@@ -193,19 +218,8 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
       const at::Tensor landed = at::empty({B * H * words}, image.options().dtype(at::kInt));
       uint32_t* const landed_p = reinterpret_cast<uint32_t*>(landed.data_ptr<int>());
       if (rows_splat) {  // the term mode's splat, which also writes the landed masks and starts holes as sources
-        // the kernel's static shared memory (row_holes) comes out of the same limit; the won bits are always there
-        const bool use_smem = splat_smem_bytes(W, true) + 16 <= static_cast<size_t>(smem_optin);
-        at::Tensor scratch;
-        if (!use_smem) scratch = at::empty({B * H * W}, image.options().dtype(at::kLong));
-        auto rows_kernel = splat_rows_kernel_for<img_t, disp_t>(W);
-        const size_t smem = splat_smem_bytes(W, use_smem);
-        if (smem > 48 * 1024) allow_optin_smem(rows_kernel);
-        const int threads_rows = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
-        rows_kernel<<<std::min<int64_t>(B * H, int64_t(1) << 20), threads_rows, smem, stream>>>(
-            image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-            hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr,
-            use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), nullptr, nullptr,
-            nullptr, B * H, C, H, W, static_cast<float>(baseline), true, F, landed_p);
+        launch_splat_rows<img_t, disp_t>(image, disparity, out, rdisp, hole, valid, nullptr, nullptr, nullptr,
+                                         nullptr, baseline, true, F, landed_p, smem_optin, stream);
       } else {
         const int64_t splat_grid = fused_grid(splat, S.smem, smem_optin, kFusedThreads, S.bands, sms);
         splat<<<splat_grid, kFusedThreads, S.smem, stream>>>(
@@ -213,8 +227,8 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
             hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W,
             static_cast<float>(baseline), F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset,
             S.counts_offset, landed_p);
+        C10_CUDA_KERNEL_LAUNCH_CHECK();
       }
-      C10_CUDA_KERNEL_LAUNCH_CHECK();
       const int64_t grid = fused_grid(fill, L.smem, smem_optin, threads, L.bands, sms);
       const at::Tensor simg = at::empty({grid * 2 * (F - 1) * C * W}, image.options());
       const at::Tensor sdisp = at::empty({grid * 2 * (F - 1) * W}, disparity.options());
@@ -269,16 +283,9 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
   const bool bits = mode == FillMode::kBits && F >= 1 && F <= kBitsMaxFill;  // so do the bits kernels
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
 
-  // Row z-buffer in shared memory when it fits the block's opt-in limit, else in global scratch.
   int smem_optin = 0;
   C10_CUDA_CHECK(cudaDeviceGetAttribute(&smem_optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, image.get_device()));
-  // the kernel's static shared memory (row_holes) comes out of the same limit; the won bits are always there
-  const bool use_smem = splat_smem_bytes(W, true) + 16 <= static_cast<size_t>(smem_optin);
-  at::Tensor scratch;
-  if (!use_smem) scratch = at::empty({B * H * W}, image.options().dtype(at::kLong));
   const int64_t rows = B * H;
-  const int threads = static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32));
-  const int64_t grid_rows = std::min<int64_t>(rows, int64_t(1) << 20);
   // term and band modes: the splat lists each row's holes (column indices, at most W per row) for the passes
   const bool lists = (mode == FillMode::kTerm || mode == FillMode::kBand) && F > 0;
   // band mode: every pass in one launch, when F and the band's level map fit (else the term passes)
@@ -308,19 +315,10 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render_cuda(const at:
     using img_t = scalar_t;
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_cuda_disp", [&] {
       using disp_t = scalar_t;
-      auto kernel = splat_rows_kernel_for<img_t, disp_t>(W);
-      const size_t smem = splat_smem_bytes(W, use_smem);
-      if (smem > 48 * 1024)
-        allow_optin_smem(kernel);
-      kernel<<<grid_rows, threads, smem, stream>>>(
-          image.data_ptr<img_t>(), disparity.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-          hole.data_ptr<bool>(), valid.data_ptr<bool>(),
-          (tiles || bits || use_band) ? nullptr : level.data_ptr<uint8_t>(),
-          use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()),
+      launch_splat_rows<img_t, disp_t>(
+          image, disparity, out, rdisp, hole, valid, (tiles || bits || use_band) ? nullptr : level.data_ptr<uint8_t>(),
           lists ? hl.list.data_ptr<int>() : nullptr, lists ? hl.count.data_ptr<int>() : nullptr,
-          lists ? hd.data_ptr<uint8_t>() : nullptr, rows, C, H, W, static_cast<float>(baseline), !bits, F,
-          nullptr);
-      C10_CUDA_KERNEL_LAUNCH_CHECK();
+          lists ? hd.data_ptr<uint8_t>() : nullptr, baseline, !bits, F, nullptr, smem_optin, stream);
       if (bits) {
         const BitsLaunch L = bits_launch<img_t, disp_t>(B, H, W, F, F);
         auto fill = fill_bits_kernel<img_t, disp_t>;
