@@ -90,6 +90,23 @@ def test_pdl_setting(harness, monkeypatch):
             harness.pdl()
 
 
+def test_fill_slots_setting(harness, monkeypatch):
+    """PSEUDOSTEREO_CUDA_FILL_SLOTS (launch.cuh's cuda_fill_slots, compiled for the host): unset or empty, the split
+    fill keeps its values in shared memory; 0 turns that off, 1 on; another value is an error naming the variable."""
+    for setting, want in ((None, True), ("", True), ("0", False), ("1", True)):
+        if setting is None:
+            monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL_SLOTS", raising=False)
+        else:
+            monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_SLOTS", setting)
+        assert harness.fill_slots() is want, setting
+    if os.environ.get("PSEUDOSTEREO_EMULATION_SANITIZER") == "address":
+        return  # as in test_split_splat_unknown_is_an_error: a C++ throw aborts under the preloaded ASan runtime
+    for bad in ("2", "on"):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_SLOTS", bad)
+        with pytest.raises(RuntimeError, match=f"PSEUDOSTEREO_CUDA_FILL_SLOTS must be 0 or 1, got '{bad}'"):
+            harness.fill_slots()
+
+
 @pytest.mark.parametrize("setting", [None, "", "band", "rows"])
 def test_split_splat_by_width_and_rows(harness, setting, monkeypatch):
     """The split forward's splat (launch.cuh's cuda_split_rows_splat, compiled for the host): unset or empty, the
@@ -263,7 +280,7 @@ def test_emulated_split_forward_matches_cpu_kernel(harness, case, rows, fill_row
         pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, fill_rows, 256, 0, False), ref)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, fill_rows, 256, 0, False, -1), ref)
 
 
 @pytest.mark.parametrize("fill_threads, list_cap", [(128, 0), (256, 1), (256, 24), (128, 60)])
@@ -277,7 +294,23 @@ def test_emulated_split_fill_blocks_and_short_lists(harness, case, fill_threads,
         pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    out = harness.fwd_split(image, disp, baseline, fill_iters, 0, 3, fill_threads, list_cap, False)
+    out = harness.fwd_split(image, disp, baseline, fill_iters, 0, 3, fill_threads, list_cap, False, -1)
+    assert_forward_bitwise(out, ref)
+
+
+@pytest.mark.parametrize("slots, list_cap", [(0, 0), (1, 0), (8, 0), (40, 0), (8, 24)])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_emulated_split_fill_value_slots(harness, case, slots, list_cap):
+    """The split fill without value slots (0) and with too few of them for the band's levels (1, 8, 40; a level
+    keeps its values in slots only where it and the level before fit them together, else the next pass reads
+    global memory), also with short pass lists, bitwise against the CPU kernel. (The other split tests run the
+    launch's slots.)"""
+    shape, kind, baseline, fill_iters, dtype = CASES[case]
+    if not 1 <= fill_iters <= 8:
+        pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
+    image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
+    ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
+    out = harness.fwd_split(image, disp, baseline, fill_iters, 0, 3, 256, list_cap, False, slots)
     assert_forward_bitwise(out, ref)
 
 
@@ -292,7 +325,7 @@ def test_emulated_split_forward_rows_splat(harness, case, fill_rows):
         pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, 0, fill_rows, 256, 0, True), ref)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, 0, fill_rows, 256, 0, True, -1), ref)
 
 
 # Rows longer than one batch of the fused forward's splat (32 lanes x kFusedForwardKeyBatch = 512 columns of
@@ -312,8 +345,8 @@ def test_emulated_fused_forward_wide_rows(harness, case, rows):
     image, disp = random_render_inputs(*shape, seed=100 + case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
     assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
-    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows, 256, 0, False), ref)
-    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows, 256, 0, True), ref)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows, 256, 0, False, -1), ref)
+    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows, 256, 0, True, -1), ref)
 
 
 @pytest.mark.parametrize("rows", [0, 1, 3, 8])

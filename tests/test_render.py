@@ -745,6 +745,29 @@ def test_cuda_split_dependent_launch_is_bitwise_group(case, splat, pdl, monkeypa
 
 
 @pytest.mark.cuda
+@pytest.mark.parametrize("slots", ["0", "1"])
+@pytest.mark.parametrize("case", [0, 2, 3, 4, 6, 11, 12, 13])
+def test_cuda_split_value_slots_is_bitwise_group(case, slots, monkeypatch):
+    """The split fill with its filled values kept in shared memory for the next pass (PSEUDOSTEREO_CUDA_FILL_SLOTS=1,
+    the default) and read from global memory (0) equals group bitwise."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_SLOTS", slots)
+    assert_fill_mode_is_bitwise_group(case, "split", monkeypatch)
+
+
+@pytest.mark.cuda
+def test_cuda_fill_slots_unknown_is_an_error(monkeypatch):
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "split")
+    image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_SLOTS", "yes")
+    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL_SLOTS must be 0 or 1, got 'yes'"):
+        kernel(image, disp, 1.0, 4)
+
+
+@pytest.mark.cuda
 def test_cuda_pdl_unknown_is_an_error(monkeypatch):
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")

@@ -69,6 +69,14 @@ constexpr int kSplitFillSmallThreads = 128;
 // 8x3x256x512 a band's level lists have median 9-43 and at most 269 entries); a level that does not fit is worked
 // from its mask words instead (fused_passes), with the same results.
 constexpr int64_t kSplitListCap = 4096;
+// The split fill's value slots (fused_passes' slots): a level-k hole's values (its C image planes and its disparity)
+// kept in shared memory for pass k + 1 to read, where it read them from the outputs and the halo scratch in global
+// memory. kSplitSlotCap slots, used by two levels at a time (at 8x3x256x512 a band's levels 1 to 3 hold median
+// 27-43 and at most 269 holes), and a map from a pixel of the band's rows to its slot (2 bytes a pixel), kept only
+// where the map takes at most kSplitSlotMapPixels pixels (32 KB) and C is 1 or 3. PSEUDOSTEREO_CUDA_FILL_SLOTS=0
+// turns them off (launch.cuh's cuda_fill_slots).
+constexpr int64_t kSplitSlotCap = 1024;
+constexpr int64_t kSplitSlotMapPixels = 16384;
 constexpr uint16_t kFusedNoSource = 0xffffu;
 // the columns a lane handles at once: kFusedSplatBatch in the backward's landed masks and gather
 // (render_fused_backward_kernel); in the forward's splat (step 1), kFusedForwardKeyBatch for the disparities'
@@ -93,6 +101,10 @@ constexpr int kFusedPlaneBatch = 3;
 struct FusedLaunch {
   int64_t R = 0, bands_per_image = 0, bands = 0, reach = 0, ext_rows = 0, words = 0, list_cap = 0;
   size_t keys_bytes = 0, winners_offset = 0, masks_offset = 0, counts_offset = 0, smem = 0;
+  // the split fill's value slots (0 slots: none): the map (ext_rows x W uint16), the image planes' slots (slot_cap x
+  // C values) and the disparities' (slot_cap values), after the counts
+  int64_t slot_cap = 0;
+  size_t map_offset = 0, slot_img_offset = 0, slot_disp_offset = 0;
 };
 
 // The most own rows of a band that fused_band_rows considers.
@@ -127,8 +139,11 @@ inline int64_t fused_band_rows(int64_t B, int64_t H, int F, int64_t rows, int64_
 }
 
 // The geometry of a fused forward launch with R own rows per band; fill_only: of the split fill's launch
-// (render_split_fill_kernel), which has no z-buffers and no halo winners, only the lists, the masks and the counts.
-inline FusedLaunch fused_geometry(int64_t B, int64_t H, int64_t W, int F, int64_t R, bool fill_only = false) {
+// (render_split_fill_kernel), which has no z-buffers and no halo winners, only the lists, the masks and the counts,
+// and, with img_bytes > 0 (C image values a slot, img_bytes = C sizeof(img_t), and disp_bytes = sizeof(disp_t)),
+// the value slots where the map fits kSplitSlotMapPixels.
+inline FusedLaunch fused_geometry(int64_t B, int64_t H, int64_t W, int F, int64_t R, bool fill_only = false,
+                                  size_t img_bytes = 0, size_t disp_bytes = 0) {
   FusedLaunch L;
   L.R = R;
   L.bands_per_image = (H + R - 1) / R;
@@ -146,6 +161,14 @@ inline FusedLaunch fused_geometry(int64_t B, int64_t H, int64_t W, int F, int64_
   const size_t masks = static_cast<size_t>(std::max(F, 1) + 1) * L.ext_rows * L.words * sizeof(uint32_t);
   L.counts_offset = L.masks_offset + masks;
   L.smem = L.counts_offset + 16 * sizeof(int);
+  if (fill_only && img_bytes > 0 && F >= 2 && L.ext_rows * W <= kSplitSlotMapPixels) {
+    auto align16 = [](size_t n) { return (n + 15) / 16 * 16; };
+    L.slot_cap = kSplitSlotCap;
+    L.map_offset = align16(L.smem);
+    L.slot_img_offset = align16(L.map_offset + static_cast<size_t>(L.ext_rows * W) * sizeof(uint16_t));
+    L.slot_disp_offset = align16(L.slot_img_offset + static_cast<size_t>(L.slot_cap) * img_bytes);
+    L.smem = L.slot_disp_offset + static_cast<size_t>(L.slot_cap) * disp_bytes;
+  }
   return L;
 }
 
@@ -163,11 +186,14 @@ inline FusedLaunch fused_launch(int64_t B, int64_t H, int64_t W, int F, int64_t 
 // fill's (PSEUDOSTEREO_CUDA_FILL_ROWS). The fill's R is fused_band_rows' choice: its bands' work is latency (a mask
 // load and F passes of a few dozen holes), which the model's waves x max(R + 2F, warps) only approximates.
 // threads: the fill's block size (kFusedThreads or kSplitFillSmallThreads), whose warps are the model's floor.
+// img_bytes, disp_bytes: fused_geometry's (0: no value slots).
 template <typename PerSm>
 inline FusedLaunch split_fill_launch(int64_t B, int64_t H, int64_t W, int F, int64_t fill_rows, int64_t sms,
-                                     PerSm per_sm, int threads = kFusedThreads) {
-  const auto smem_of = [&](int64_t R) { return fused_geometry(B, H, W, F, R, true).smem; };
-  return fused_geometry(B, H, W, F, fused_band_rows(B, H, F, fill_rows, sms, smem_of, per_sm, threads / 32), true);
+                                     PerSm per_sm, int threads = kFusedThreads, size_t img_bytes = 0,
+                                     size_t disp_bytes = 0) {
+  const auto smem_of = [&](int64_t R) { return fused_geometry(B, H, W, F, R, true, img_bytes, disp_bytes).smem; };
+  return fused_geometry(B, H, W, F, fused_band_rows(B, H, F, fill_rows, sms, smem_of, per_sm, threads / 32), true,
+                        img_bytes, disp_bytes);
 }
 
 // n / d for 0 <= n < 2^31 and 1 <= d < 2^31 as a multiply-high, an add and a shift (Granlund and Montgomery's
@@ -335,12 +361,22 @@ struct FusedMasks {
 // over its limit) works from the mask words instead, a thread a word and its level-k bits in turn. Every pixel of
 // a pass reads only the previous pass's values, so the order in which a pass visits its pixels does not change a
 // bit of the result. Without kCapped (the fused forward), cap is the band's pixels and two levels always fit.
+//
+// Value slots (kCapped with slot_cap > 0, C 1 or 3): pass k < F that works from its list stores each hole's values
+// in a slot of shared memory too (level k's slots at the front of the slot_cap slots for odd k, at their end for
+// even k, entry j of the list at slot j of its level's part), and slot_map at the hole's row index and column names
+// its slot; pass k + 1 then reads its level-k neighbours from the slots instead of the outputs and the scratch (a
+// level-k hole beyond the band's rows is then written to the slots alone). Level k stores slots only where its
+// list and level k - 1's slots (when they were stored) fit the slot_cap slots together: pass k reads level k - 1's
+// while it writes level k's. The same values in the same order, so the results are the same bits.
 template <typename img_t, typename disp_t, bool kViaWinners, bool kCapped = false>
 __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, const disp_t* __restrict__ disp,
                                              img_t* out, disp_t* rdisp, img_t* simg, disp_t* sdisp, const Band& band,
                                              const FusedMasks& D, const uint16_t* winners, uint32_t* list,
                                              int* counts, int64_t C, int64_t H, int64_t W, int F,
-                                             int64_t list_cap = 0) {
+                                             int64_t list_cap = 0, uint16_t* slot_map = nullptr,
+                                             img_t* slot_img = nullptr, disp_t* slot_disp = nullptr,
+                                             int slot_cap = 0) {
   using img_acc = at::opmath_type<img_t>;
   using disp_acc = at::opmath_type<disp_t>;
   const int64_t b = band.b, l0 = band.l0, HW = H * W;
@@ -353,6 +389,10 @@ __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, co
         k, counts + k, list, cap, limit, k % 2 == 1, [&](int64_t r) { return band.dist(l0 + r) <= F - k; },
         [&](int64_t r, int64_t x) { return static_cast<uint32_t>((r << 16) | x); });
   };
+  const bool slots_on = kCapped && slot_cap > 0 && (C == 1 || C == 3);
+  const int Wc = static_cast<int>(W);
+  bool read_slots = false;  // pass k reads its level-(k-1) neighbours from the slots
+  int prev_n = 0;           // level k - 1's entries (its slots, when read_slots)
   list_at(1);
   __syncthreads();
   for (int k = 1; k <= F; ++k) {
@@ -360,8 +400,12 @@ __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, co
     const bool listed = !kCapped || n <= limit;
     if (kCapped) limit = cap - (listed ? n : 0);  // level k + 1's space
     const uint32_t* const lk = FusedMasks::listed(list, cap, k % 2 == 1, n);
-    // the mean of the level-(k-1) neighbours of the level-k pixel at row index r, column x
-    auto fill_pixel = [&](int r, int x) {
+    // pass k stores level k's slots (for pass k + 1), from slot0 on
+    const bool write_slots = slots_on && k < F && listed && n + (read_slots ? prev_n : 0) <= slot_cap;
+    const int slot0 = k % 2 == 1 ? 0 : slot_cap - n;
+    // the mean of the level-(k-1) neighbours of the level-k pixel at row index r, column x (entry j of its list
+    // when write_slots)
+    auto fill_pixel = [&](int r, int x, int j) {
       const int64_t y = l0 + r;
       const uint32_t m = D.neighbours_with_level(k - 1, r, x);
       const int n_nb = popcount8(m);
@@ -375,68 +419,91 @@ __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, co
         constexpr int NP = decltype(np)::value;
         constexpr int NB = NP > 0 ? NP : kFusedPlaneBatch;  // the planes of a round
         for (int64_t c0 = 0; c0 < C || c0 == 0; c0 += NB) {
-          const img_t* prow[3][NB];
-          const disp_t* drow[3];
-          bool via_winner[3];
-          PS_UNROLL
-          for (int ry = 0; ry < 3; ++ry) {
-            const int64_t yy = y + ry - 1;
-            // a landed halo pixel (k == 1) is read from the image at its winner's column (kViaWinners) or from the
-            // outputs; a filled one from the scratch; an own pixel from the outputs (rows outside the image are
-            // never read: m has no bits there)
-            const bool landed_halo = band.dist(yy) != 0 && k == 1;
-            via_winner[ry] = kViaWinners && landed_halo;
-            const img_t* const base = landed_halo ? (kViaWinners ? image : out) + (b * C + c0) * HW + yy * W
-                                                  : band.row(out, simg, blockIdx.x, C, c0, H, W, yy);
-            const int64_t stride = !landed_halo && band.dist(yy) != 0 ? W : HW;
-            PS_UNROLL
-            for (int p = 0; p < NB; ++p) prow[ry][p] = base + p * stride;
-            drow[ry] = landed_halo ? (kViaWinners ? disp : rdisp) + b * HW + yy * W
-                                   : band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, yy);
-          }
-          // every neighbour's loads first, then the sums in neighbour order: with a neighbour's loads and adds in
-          // one branch (a neighbour absent from m skipped), each add waited for its loads before the next
-          // neighbour's were issued, so a hole paid one dependent round trip per neighbour
-          img_t v[8][NB];
-          disp_t vd[8];
-          PS_UNROLL
-          for (int i = 0; i < 8; ++i) {
-            const bool on = (m >> i) & 1u;
-            const int ry = nb_dy(i) + 1;
-            const int xx = x + nb_dx(i);
-            const int col = on && via_winner[ry] ? static_cast<int>(winner_row(y + ry - 1)[xx]) : xx;
-            PS_UNROLL
-            for (int p = 0; p < NB; ++p) v[i][p] = on && (NP > 0 || c0 + p < C) ? prow[ry][p][col] : img_t(0);
-            vd[i] = on && c0 == 0 ? drow[ry][col] : disp_t(0);
-          }
           img_acc s[NB];
           PS_UNROLL
           for (int p = 0; p < NB; ++p) s[p] = img_acc(0);
           disp_acc sd = disp_acc(0);
-          PS_UNROLL
-          for (int i = 0; i < 8; ++i) {
-            if (!((m >> i) & 1u)) continue;
+          if (NP > 0 && read_slots) {
+            // the level-(k-1) neighbours' values from their slots, summed in neighbour order as they come (a
+            // shared-memory load is short; the sums are the global path's, in the same order)
             PS_UNROLL
-            for (int p = 0; p < NB; ++p)
-              if (NP > 0 || c0 + p < C) s[p] += static_cast<img_acc>(v[i][p]);
-            if (c0 == 0) sd += static_cast<disp_acc>(vd[i]);
+            for (int i = 0; i < 8; ++i) {
+              if (!((m >> i) & 1u)) continue;
+              const int at = static_cast<int>(slot_map[(r + nb_dy(i)) * Wc + x + nb_dx(i)]);
+              PS_UNROLL
+              for (int p = 0; p < NB; ++p) s[p] += static_cast<img_acc>(slot_img[at * NB + p]);
+              sd += static_cast<disp_acc>(slot_disp[at]);
+            }
+          } else {
+            const img_t* prow[3][NB];
+            const disp_t* drow[3];
+            bool via_winner[3];
+            PS_UNROLL
+            for (int ry = 0; ry < 3; ++ry) {
+              const int64_t yy = y + ry - 1;
+              // a landed halo pixel (k == 1) is read from the image at its winner's column (kViaWinners) or from
+              // the outputs; a filled one from the scratch; an own pixel from the outputs (rows outside the image
+              // are never read: m has no bits there)
+              const bool landed_halo = band.dist(yy) != 0 && k == 1;
+              via_winner[ry] = kViaWinners && landed_halo;
+              const img_t* const base = landed_halo ? (kViaWinners ? image : out) + (b * C + c0) * HW + yy * W
+                                                    : band.row(out, simg, blockIdx.x, C, c0, H, W, yy);
+              const int64_t stride = !landed_halo && band.dist(yy) != 0 ? W : HW;
+              PS_UNROLL
+              for (int p = 0; p < NB; ++p) prow[ry][p] = base + p * stride;
+              drow[ry] = landed_halo ? (kViaWinners ? disp : rdisp) + b * HW + yy * W
+                                     : band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, yy);
+            }
+            // every neighbour's loads first, then the sums in neighbour order: with a neighbour's loads and adds in
+            // one branch (a neighbour absent from m skipped), each add waited for its loads before the next
+            // neighbour's were issued, so a hole paid one dependent round trip per neighbour
+            img_t v[8][NB];
+            disp_t vd[8];
+            PS_UNROLL
+            for (int i = 0; i < 8; ++i) {
+              const bool on = (m >> i) & 1u;
+              const int ry = nb_dy(i) + 1;
+              const int xx = x + nb_dx(i);
+              const int col = on && via_winner[ry] ? static_cast<int>(winner_row(y + ry - 1)[xx]) : xx;
+              PS_UNROLL
+              for (int p = 0; p < NB; ++p) v[i][p] = on && (NP > 0 || c0 + p < C) ? prow[ry][p][col] : img_t(0);
+              vd[i] = on && c0 == 0 ? drow[ry][col] : disp_t(0);
+            }
+            PS_UNROLL
+            for (int i = 0; i < 8; ++i) {
+              if (!((m >> i) & 1u)) continue;
+              PS_UNROLL
+              for (int p = 0; p < NB; ++p)
+                if (NP > 0 || c0 + p < C) s[p] += static_cast<img_acc>(v[i][p]);
+              if (c0 == 0) sd += static_cast<disp_acc>(vd[i]);
+            }
           }
+          img_t value[NB];
+          PS_UNROLL
+          for (int p = 0; p < NB; ++p) value[p] = static_cast<img_t>(s[p] / static_cast<img_acc>(n_nb));
+          const disp_t dvalue = static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
+          if (NP > 0 && write_slots) {
+            const int at = slot0 + j;
+            slot_map[r * Wc + x] = static_cast<uint16_t>(at);
+            PS_UNROLL
+            for (int p = 0; p < NB; ++p) slot_img[at * NB + p] = value[p];
+            slot_disp[at] = dvalue;
+          }
+          // (a halo hole whose values are in the slots is read from there alone)
+          if (NP > 0 && write_slots && band.dist(y) != 0) continue;
           img_t* const dst = band.row(out, simg, blockIdx.x, C, c0, H, W, y);
           const int64_t dst_stride = band.dist(y) != 0 ? W : HW;
           PS_UNROLL
           for (int p = 0; p < NB; ++p)
-            if (NP > 0 || c0 + p < C)
-              dst[p * dst_stride + x] = static_cast<img_t>(s[p] / static_cast<img_acc>(n_nb));
-          if (c0 == 0)
-            band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] =
-                static_cast<disp_t>(sd / static_cast<disp_acc>(n_nb));
+            if (NP > 0 || c0 + p < C) dst[p * dst_stride + x] = value[p];
+          if (c0 == 0) band.row(rdisp, sdisp, blockIdx.x, 1, 0, H, W, y)[x] = dvalue;
         }
       };
       fused_with_planes(C, round);
     };
     if (listed) {
       for (int j = threadIdx.x; j < n; j += blockDim.x)
-        fill_pixel(static_cast<int>(lk[j] >> 16), static_cast<int>(lk[j] & 0xffffu));
+        fill_pixel(static_cast<int>(lk[j] >> 16), static_cast<int>(lk[j] & 0xffffu), j);
     } else if (kCapped) {
       // (32-bit indices, as in FusedMasks::grow)
       const int nwords = static_cast<int>(D.n_rows * D.words), nw = static_cast<int>(D.words);
@@ -444,10 +511,12 @@ __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, co
         const int r = i / nw, w = i - r * nw;
         if (band.dist(l0 + r) > F - k) continue;
         for (uint32_t todo = D.level_word(k, r, w); todo != 0u; todo &= todo - 1u)
-          fill_pixel(r, 32 * w + __ffs(static_cast<int>(todo)) - 1);
+          fill_pixel(r, 32 * w + __ffs(static_cast<int>(todo)) - 1, 0);  // (write_slots is false)
       }
     }
     if (k < F) list_at(k + 1);
+    read_slots = write_slots;
+    prev_n = n;
     __syncthreads();  // the next pass reads these values and the list of its level
   }
 }
@@ -632,11 +701,15 @@ template <typename img_t, typename disp_t, int kThreads = kFusedThreads>
 __global__ void __launch_bounds__(kThreads, kSplitFillBlocks * kFusedThreads / kThreads)
 render_split_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t* rdisp, img_t* simg, disp_t* sdisp,
                          int64_t B, int64_t C, int64_t H, int64_t W, int F, int64_t R, int64_t bands_per_image,
-                         size_t masks_offset, size_t counts_offset, int64_t list_cap) {
+                         size_t masks_offset, size_t counts_offset, int64_t list_cap, int64_t slot_cap,
+                         size_t map_offset, size_t slot_img_offset, size_t slot_disp_offset) {
   extern __shared__ __align__(16) uint8_t fused_smem[];
   uint32_t* const list = reinterpret_cast<uint32_t*>(fused_smem);
   uint32_t* const masks = reinterpret_cast<uint32_t*>(fused_smem + masks_offset);
   int* const counts = reinterpret_cast<int*>(fused_smem + counts_offset);
+  uint16_t* const slot_map = reinterpret_cast<uint16_t*>(fused_smem + map_offset);
+  img_t* const slot_img = reinterpret_cast<img_t*>(fused_smem + slot_img_offset);
+  disp_t* const slot_disp = reinterpret_cast<disp_t*>(fused_smem + slot_disp_offset);
   const int64_t words = (W + 31) / 32;
   pdl_wait();  // the splat launch's outputs and landed masks (a no-op unless launched as a dependent launch)
   for (int64_t g = blockIdx.x; g < B * bands_per_image; g += gridDim.x) {
@@ -650,7 +723,8 @@ render_split_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t
     __syncthreads();
     D.grow(F);
     fused_passes<img_t, disp_t, false, true>(nullptr, nullptr, out, rdisp, simg, sdisp, band, D, nullptr, list,
-                                             counts, C, H, W, F, list_cap);
+                                             counts, C, H, W, F, list_cap, slot_map, slot_img, slot_disp,
+                                             static_cast<int>(slot_cap));
   }
 }
 

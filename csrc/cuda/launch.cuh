@@ -199,6 +199,16 @@ inline bool cuda_pdl() {
               "'");
   return std::strcmp(v, "1") == 0;
 }
+// PSEUDOSTEREO_CUDA_FILL_SLOTS: 1 (the default) keeps the split fill's filled values in shared memory for the next
+// pass where they fit (fused_forward.cuh's kSplitSlotCap), 0 reads them from global memory (to time the two). Read at
+// every call.
+inline bool cuda_fill_slots() {
+  const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL_SLOTS");
+  if (v == nullptr || *v == '\0') return true;
+  TORCH_CHECK(std::strcmp(v, "0") == 0 || std::strcmp(v, "1") == 0, "PSEUDOSTEREO_CUDA_FILL_SLOTS must be 0 or 1, got '",
+              v, "'");
+  return std::strcmp(v, "1") == 0;
+}
 // PSEUDOSTEREO_CUDA_FILL_THREADS: the threads of a block of the split forward's fill, 128 or 256; `fallback` when
 // unset or empty. Read at every call, like the mode.
 inline int cuda_fill_threads(int fallback) {

@@ -207,9 +207,11 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
       const FusedLaunch S = fused_launch(B, H, W, 0, cuda_band_rows(), sms, [&](size_t smem) {
         return fused_blocks_per_sm(splat, kFusedThreads, smem, smem_optin);
       });
+      const bool slots = cuda_fill_slots();
       const FusedLaunch L = split_fill_launch(
           B, H, W, F, cuda_fill_rows(), sms,
-          [&](size_t smem) { return fused_blocks_per_sm(fill, threads, smem, smem_optin); }, threads);
+          [&](size_t smem) { return fused_blocks_per_sm(fill, threads, smem, smem_optin); }, threads,
+          slots ? C * sizeof(img_t) : 0, slots ? sizeof(disp_t) : 0);
       const bool rows_splat = cuda_split_rows_splat(B * H, W);
       if ((!rows_splat && S.smem > static_cast<size_t>(smem_optin)) || L.smem > static_cast<size_t>(smem_optin))
         return;
@@ -249,7 +251,8 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
       C10_CUDA_CHECK(cudaLaunchKernelEx(&config, fill, static_cast<const uint32_t*>(landed_p), out.data_ptr<img_t>(),
                                         rdisp.data_ptr<disp_t>(), simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B,
                                         C, H, W, F, L.R, L.bands_per_image, L.masks_offset, L.counts_offset,
-                                        L.list_cap));
+                                        L.list_cap, L.slot_cap, L.map_offset, L.slot_img_offset,
+                                        L.slot_disp_offset));
     });
   });
   return fits;

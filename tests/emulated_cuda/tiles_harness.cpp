@@ -409,10 +409,12 @@ std::vector<at::Tensor> fwd_fused(at::Tensor image, at::Tensor disp, double base
 // masks as all ones, so an entry left unwritten shows. fill_iters must be at least 1. fill_threads: the fill's
 // block, 256 or 128 (kSplitFillSmallThreads); list_cap > 0: pass lists of at most that many entries instead of the
 // launch's (so that levels overflow them and their passes run from the mask words); rows_splat: splat_rows_kernel
-// (a block a row, keys in shared memory where they fit smem_keys, else in global scratch) as the splat instead.
+// (a block a row, keys in shared memory where they fit smem_keys, else in global scratch) as the splat instead;
+// slots: 0 for no value slots in the fill, -1 for the launch's, n > 0 for at most n of them (so that levels
+// overflow them).
 std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters,
                                   int64_t rows, int64_t fill_rows, int64_t fill_threads, int64_t list_cap,
-                                  bool rows_splat) {
+                                  bool rows_splat, int64_t slots) {
   check_render_inputs(image, disp, baseline, fill_iters);
   image = image.contiguous();
   disp = disp.contiguous();
@@ -422,8 +424,17 @@ std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double base
   const FusedLaunch S = fused_launch(B, H, W, 0, rows, 132, emulated_fused_blocks_per_sm);
   TORCH_CHECK(fill_threads == kFusedThreads || fill_threads == kSplitFillSmallThreads, "fwd_split: fill_threads");
   const int threads = static_cast<int>(fill_threads);
-  const FusedLaunch L = split_fill_launch(B, H, W, F, fill_rows, 132, emulated_fused_blocks_per_sm, threads);
+  size_t img_bytes = 0, disp_bytes = 0;
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
+    img_bytes = slots != 0 ? C * sizeof(scalar_t) : 0;
+  });
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+    disp_bytes = slots != 0 ? sizeof(scalar_t) : 0;
+  });
+  const FusedLaunch L =
+      split_fill_launch(B, H, W, F, fill_rows, 132, emulated_fused_blocks_per_sm, threads, img_bytes, disp_bytes);
   const int64_t cap = list_cap > 0 ? std::min(list_cap, L.list_cap) : L.list_cap;  // (within the buffer)
+  const int64_t slot_cap = slots > 0 ? std::min(slots, L.slot_cap) : L.slot_cap;    // (within the slots)
   TORCH_CHECK((rows_splat || S.smem <= sizeof(fused_smem)) && L.smem <= sizeof(fused_smem),
               "the split forward needs ", S.smem, " and ", L.smem, " bytes of shared memory");
   at::Tensor out = at::full(image.sizes(), NAN, image.options());
@@ -461,7 +472,8 @@ std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double base
       run_block(threads, [&] {
         render_split_fill_kernel<img_t, disp_t>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
                                                 simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R,
-                                                L.bands_per_image, L.masks_offset, L.counts_offset, cap);
+                                                L.bands_per_image, L.masks_offset, L.counts_offset, cap,
+                                                slot_cap, L.map_offset, L.slot_img_offset, L.slot_disp_offset);
       });
     });
   });
@@ -561,11 +573,13 @@ std::string fill_mode(int64_t rows, int64_t W, int F, bool backward) {
 // The split forward's splat launch.cuh's cuda_split_rows_splat picks, by name (from PSEUDOSTEREO_CUDA_SPLIT_SPLAT).
 std::string split_splat(int64_t rows, int64_t W) { return cuda_split_rows_splat(rows, W) ? "rows" : "band"; }
 bool pdl() { return cuda_pdl(); }
+bool fill_slots() { return cuda_fill_slots(); }
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fill_mode", &fill_mode);
   m.def("split_splat", &split_splat);
   m.def("pdl", &pdl);
+  m.def("fill_slots", &fill_slots);
   m.def("fwd", &fwd);
   m.def("bwd", &bwd);
   m.def("bwd_term", &bwd_term);
