@@ -389,7 +389,7 @@ __device__ __forceinline__ void fused_passes(const img_t* __restrict__ image, co
         k, counts + k, list, cap, limit, k % 2 == 1, [&](int64_t r) { return band.dist(l0 + r) <= F - k; },
         [&](int64_t r, int64_t x) { return static_cast<uint32_t>((r << 16) | x); });
   };
-  const bool slots_on = kCapped && slot_cap > 0 && (C == 1 || C == 3);
+  const bool slots_on = kCapped && slot_cap > 0 && (C == 1 || C == 3);  // (a constant false without kSlots)
   const int Wc = static_cast<int>(W);
   bool read_slots = false;  // pass k reads its level-(k-1) neighbours from the slots
   int prev_n = 0;           // level k - 1's entries (its slots, when read_slots)
@@ -697,7 +697,10 @@ render_fused_kernel(const img_t* __restrict__ image, const disp_t* __restrict__ 
 // scratch, so no value is read that another block writes in this launch. simg and sdisp as render_fused_kernel's.
 // kThreads: the block's threads (kFusedThreads or kSplitFillSmallThreads), at 128 registers a thread either way;
 // list_cap: the entries of the pass lists (FusedLaunch::list_cap).
-template <typename img_t, typename disp_t, int kThreads = kFusedThreads>
+// kSlots: with the value slots of fused_passes (slot_cap of them, at the offsets given); without, the slot arguments
+// are not used and the passes compile as they did before the slots (the launch picks this one where the geometry
+// has no slots, so that the shapes without slots keep their code and registers).
+template <typename img_t, typename disp_t, int kThreads = kFusedThreads, bool kSlots = false>
 __global__ void __launch_bounds__(kThreads, kSplitFillBlocks * kFusedThreads / kThreads)
 render_split_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t* rdisp, img_t* simg, disp_t* sdisp,
                          int64_t B, int64_t C, int64_t H, int64_t W, int F, int64_t R, int64_t bands_per_image,
@@ -724,7 +727,7 @@ render_split_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t
     D.grow(F);
     fused_passes<img_t, disp_t, false, true>(nullptr, nullptr, out, rdisp, simg, sdisp, band, D, nullptr, list,
                                              counts, C, H, W, F, list_cap, slot_map, slot_img, slot_disp,
-                                             static_cast<int>(slot_cap));
+                                             kSlots ? static_cast<int>(slot_cap) : 0);
   }
 }
 

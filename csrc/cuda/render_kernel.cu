@@ -202,16 +202,25 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
       using disp_t = scalar_t;
       auto splat = render_fused_kernel<img_t, disp_t, true>;
       const int threads = cuda_fill_threads(kFusedThreads);
-      auto fill = threads == kFusedThreads ? render_split_fill_kernel<img_t, disp_t, kFusedThreads>
-                                           : render_split_fill_kernel<img_t, disp_t, kSplitFillSmallThreads>;
+      // with the value slots where the geometry has them (split_fill_launch below); both forms have the same
+      // registers (the launch bounds) and so the same blocks an SM for a given shared memory
+      auto fill_with = [&](bool slots) {
+        if (threads == kFusedThreads)
+          return slots ? render_split_fill_kernel<img_t, disp_t, kFusedThreads, true>
+                       : render_split_fill_kernel<img_t, disp_t, kFusedThreads, false>;
+        return slots ? render_split_fill_kernel<img_t, disp_t, kSplitFillSmallThreads, true>
+                     : render_split_fill_kernel<img_t, disp_t, kSplitFillSmallThreads, false>;
+      };
+      const bool slots = cuda_fill_slots();
+      auto fill = fill_with(slots);
       const FusedLaunch S = fused_launch(B, H, W, 0, cuda_band_rows(), sms, [&](size_t smem) {
         return fused_blocks_per_sm(splat, kFusedThreads, smem, smem_optin);
       });
-      const bool slots = cuda_fill_slots();
       const FusedLaunch L = split_fill_launch(
           B, H, W, F, cuda_fill_rows(), sms,
           [&](size_t smem) { return fused_blocks_per_sm(fill, threads, smem, smem_optin); }, threads,
           slots ? C * sizeof(img_t) : 0, slots ? sizeof(disp_t) : 0);
+      if (L.slot_cap == 0) fill = fill_with(false);
       const bool rows_splat = cuda_split_rows_splat(B * H, W);
       if ((!rows_splat && S.smem > static_cast<size_t>(smem_optin)) || L.smem > static_cast<size_t>(smem_optin))
         return;

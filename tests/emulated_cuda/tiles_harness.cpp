@@ -470,10 +470,11 @@ std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double base
         });
       }
       run_block(threads, [&] {
-        render_split_fill_kernel<img_t, disp_t>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-                                                simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R,
-                                                L.bands_per_image, L.masks_offset, L.counts_offset, cap,
-                                                slot_cap, L.map_offset, L.slot_img_offset, L.slot_disp_offset);
+        auto fill = slot_cap > 0 ? render_split_fill_kernel<img_t, disp_t, kFusedThreads, true>
+                                 : render_split_fill_kernel<img_t, disp_t, kFusedThreads, false>;
+        fill(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(), simg.data_ptr<img_t>(),
+             sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R, L.bands_per_image, L.masks_offset, L.counts_offset, cap,
+             slot_cap, L.map_offset, L.slot_img_offset, L.slot_disp_offset);
       });
     });
   });
