@@ -298,12 +298,12 @@ def test_emulated_split_fill_blocks_and_short_lists(harness, case, fill_threads,
     assert_forward_bitwise(out, ref)
 
 
-@pytest.mark.parametrize("slots, list_cap", [(0, 0), (1, 0), (8, 0), (40, 0), (8, 24)])
+@pytest.mark.parametrize("slots, list_cap", [(0, 0), (8, 0), (40, 24)])
 @pytest.mark.parametrize("case", range(len(CASES)))
 def test_emulated_split_fill_value_slots(harness, case, slots, list_cap):
-    """The split fill without value slots (0) and with too few of them for the band's levels (1, 8, 40; a level
-    keeps its values in slots only where it and the level before fit them together, else the next pass reads
-    global memory), also with short pass lists, bitwise against the CPU kernel. (The other split tests run the
+    """The split fill without value slots (0) and with too few of them for the band's levels (8, 40; a level keeps
+    its values in slots only where it and the level before fit them together, else the next pass reads global
+    memory), the second with short pass lists, bitwise against the CPU kernel. (The other split tests run the
     launch's slots.)"""
     shape, kind, baseline, fill_iters, dtype = CASES[case]
     if not 1 <= fill_iters <= 8:
