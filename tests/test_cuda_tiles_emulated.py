@@ -280,7 +280,8 @@ def test_emulated_split_forward_matches_cpu_kernel(harness, case, rows, fill_row
         pytest.skip("the split forward's fill serves fill_iters 1 to 8 (0 runs the fused forward)")
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, fill_rows, 256, 0, False, -1), ref)
+    out = harness.fwd_split(image, disp, baseline, fill_iters, rows, fill_rows, 256, 0, False, -1)
+    assert_forward_bitwise(out, ref)
 
 
 @pytest.mark.parametrize("fill_threads, list_cap", [(128, 0), (256, 1), (256, 24), (128, 60)])
