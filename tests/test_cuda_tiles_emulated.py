@@ -73,38 +73,24 @@ def harness(tmp_path_factory):
             os.environ["LD_PRELOAD"] = preload
 
 
-def test_pdl_setting(harness, monkeypatch):
-    """PSEUDOSTEREO_CUDA_PDL (launch.cuh's cuda_pdl, compiled for the host): unset or empty, the split fill is a
-    dependent launch; 0 turns that off, 1 on; another value is an error that names the variable."""
+@pytest.mark.parametrize("name, read",
+                         [("PSEUDOSTEREO_CUDA_PDL", "pdl"), ("PSEUDOSTEREO_CUDA_FILL_SLOTS", "fill_slots")])
+def test_switch_settings(harness, name, read, monkeypatch):
+    """The 0/1 switches (launch.cuh's cuda_switch, compiled for the host): PSEUDOSTEREO_CUDA_PDL (the split fill as a
+    dependent launch) and PSEUDOSTEREO_CUDA_FILL_SLOTS (its values in shared memory) are on when unset or empty; 0
+    turns one off, 1 on; another value is an error that names the variable."""
     for setting, want in ((None, True), ("", True), ("0", False), ("1", True)):
         if setting is None:
-            monkeypatch.delenv("PSEUDOSTEREO_CUDA_PDL", raising=False)
+            monkeypatch.delenv(name, raising=False)
         else:
-            monkeypatch.setenv("PSEUDOSTEREO_CUDA_PDL", setting)
-        assert harness.pdl() is want, setting
+            monkeypatch.setenv(name, setting)
+        assert getattr(harness, read)() is want, setting
     if os.environ.get("PSEUDOSTEREO_EMULATION_SANITIZER") == "address":
         return  # as in test_split_splat_unknown_is_an_error: a C++ throw aborts under the preloaded ASan runtime
     for bad in ("2", "on", "1 "):
-        monkeypatch.setenv("PSEUDOSTEREO_CUDA_PDL", bad)
-        with pytest.raises(RuntimeError, match=f"PSEUDOSTEREO_CUDA_PDL must be 0 or 1, got '{bad}'"):
-            harness.pdl()
-
-
-def test_fill_slots_setting(harness, monkeypatch):
-    """PSEUDOSTEREO_CUDA_FILL_SLOTS (launch.cuh's cuda_fill_slots, compiled for the host): unset or empty, the split
-    fill keeps its values in shared memory; 0 turns that off, 1 on; another value is an error naming the variable."""
-    for setting, want in ((None, True), ("", True), ("0", False), ("1", True)):
-        if setting is None:
-            monkeypatch.delenv("PSEUDOSTEREO_CUDA_FILL_SLOTS", raising=False)
-        else:
-            monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_SLOTS", setting)
-        assert harness.fill_slots() is want, setting
-    if os.environ.get("PSEUDOSTEREO_EMULATION_SANITIZER") == "address":
-        return  # as in test_split_splat_unknown_is_an_error: a C++ throw aborts under the preloaded ASan runtime
-    for bad in ("2", "on"):
-        monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_SLOTS", bad)
-        with pytest.raises(RuntimeError, match=f"PSEUDOSTEREO_CUDA_FILL_SLOTS must be 0 or 1, got '{bad}'"):
-            harness.fill_slots()
+        monkeypatch.setenv(name, bad)
+        with pytest.raises(RuntimeError, match=f"{name} must be 0 or 1, got '{bad}'"):
+            getattr(harness, read)()
 
 
 @pytest.mark.parametrize("setting", [None, "", "band", "rows"])

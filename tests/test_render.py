@@ -757,24 +757,15 @@ def test_cuda_split_value_slots_is_bitwise_group(case, slots, monkeypatch):
 
 
 @pytest.mark.cuda
-def test_cuda_fill_slots_unknown_is_an_error(monkeypatch):
+@pytest.mark.parametrize("name", ["PSEUDOSTEREO_CUDA_FILL_SLOTS", "PSEUDOSTEREO_CUDA_PDL"])
+def test_cuda_switch_unknown_is_an_error(name, monkeypatch):
+    """A split forward with a 0/1 switch set to anything else raises an error that names the variable."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "split")
     image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
-    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL_SLOTS", "yes")
-    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_FILL_SLOTS must be 0 or 1, got 'yes'"):
-        kernel(image, disp, 1.0, 4)
-
-
-@pytest.mark.cuda
-def test_cuda_pdl_unknown_is_an_error(monkeypatch):
-    if not torch.cuda.is_available():
-        pytest.skip("no CUDA device")
-    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "split")
-    image, disp = random_render_inputs(1, 3, 8, 16, device="cuda")
-    monkeypatch.setenv("PSEUDOSTEREO_CUDA_PDL", "yes")
-    with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_PDL must be 0 or 1, got 'yes'"):
+    monkeypatch.setenv(name, "yes")
+    with pytest.raises(RuntimeError, match=f"{name} must be 0 or 1, got 'yes'"):
         kernel(image, disp, 1.0, 4)
 
 

@@ -188,27 +188,22 @@ inline int64_t cuda_rows_setting(const char* name) {
 inline int64_t cuda_band_rows() { return cuda_rows_setting("PSEUDOSTEREO_CUDA_BAND_ROWS"); }
 // PSEUDOSTEREO_CUDA_FILL_ROWS: the own rows of one band of the split forward's fill; 0 for fused_band_rows' choice.
 inline int64_t cuda_fill_rows() { return cuda_rows_setting("PSEUDOSTEREO_CUDA_FILL_ROWS"); }
-// PSEUDOSTEREO_CUDA_PDL: 1 (the default) launches the split forward's fill as a programmatic dependent launch
+// A switch read from the environment variable `name` at every call: unset or empty (the default) or 1 is on, 0 off,
+// anything else an error that names the variable.
+inline bool cuda_switch(const char* name) {
+  const char* v = std::getenv(name);
+  if (v == nullptr || *v == '\0') return true;
+  TORCH_CHECK(std::strcmp(v, "0") == 0 || std::strcmp(v, "1") == 0, name, " must be 0 or 1, got '", v, "'");
+  return std::strcmp(v, "1") == 0;
+}
+// PSEUDOSTEREO_CUDA_PDL: on (the default) launches the split forward's fill as a programmatic dependent launch
 // (sm_90 and later; pdl_launch_dependents, pdl_wait in render_common.h): its blocks may start as the splat's blocks
 // finish and wait in the kernel (griddepcontrol.wait) for the splat's writes, where a plain launch starts them only
-// after the splat has ended, a launch latency later. 0 launches it plainly (to time the two). Read at every call.
-inline bool cuda_pdl() {
-  const char* v = std::getenv("PSEUDOSTEREO_CUDA_PDL");
-  if (v == nullptr || *v == '\0') return true;
-  TORCH_CHECK(std::strcmp(v, "0") == 0 || std::strcmp(v, "1") == 0, "PSEUDOSTEREO_CUDA_PDL must be 0 or 1, got '", v,
-              "'");
-  return std::strcmp(v, "1") == 0;
-}
-// PSEUDOSTEREO_CUDA_FILL_SLOTS: 1 (the default) keeps the split fill's filled values in shared memory for the next
-// pass where they fit (fused_forward.cuh's kSplitSlotCap), 0 reads them from global memory (to time the two). Read at
-// every call.
-inline bool cuda_fill_slots() {
-  const char* v = std::getenv("PSEUDOSTEREO_CUDA_FILL_SLOTS");
-  if (v == nullptr || *v == '\0') return true;
-  TORCH_CHECK(std::strcmp(v, "0") == 0 || std::strcmp(v, "1") == 0, "PSEUDOSTEREO_CUDA_FILL_SLOTS must be 0 or 1, got '",
-              v, "'");
-  return std::strcmp(v, "1") == 0;
-}
+// after the splat has ended, a launch latency later. 0 launches it plainly (to time the two).
+inline bool cuda_pdl() { return cuda_switch("PSEUDOSTEREO_CUDA_PDL"); }
+// PSEUDOSTEREO_CUDA_FILL_SLOTS: on (the default) keeps the split fill's filled values in shared memory for the next
+// pass where they fit (fused_forward.cuh's kSplitSlotCap), 0 reads them from global memory (to time the two).
+inline bool cuda_fill_slots() { return cuda_switch("PSEUDOSTEREO_CUDA_FILL_SLOTS"); }
 // PSEUDOSTEREO_CUDA_FILL_THREADS: the threads of a block of the split forward's fill, 128 or 256; `fallback` when
 // unset or empty. Read at every call, like the mode.
 inline int cuda_fill_threads(int fallback) {
