@@ -6,6 +6,7 @@
     python benchmarks/sweep_fill.py --modes fused split split::2 split::4    # the split forward, its fill's bands
     python benchmarks/sweep_fill.py --modes split split:::128 split::8:128   # its fill's blocks of 128 threads
     python benchmarks/sweep_fill.py --modes split::::band split::::rows      # its splat: a warp or a block a row
+    python benchmarks/sweep_fill.py --modes split:::::band split:::::warp    # its fill: a block a band, a warp a tile
 
 For each shape, each PSEUDOSTEREO_CUDA_FILL variant (csrc/cuda/launch.cuh) is timed on the same inputs, the
 variants interleaved over --rounds rounds so that a change of the machine's speed shows in all of them alike:
@@ -16,8 +17,9 @@ the fastest. A variant MODE:ROWS also sets PSEUDOSTEREO_CUDA_BAND_ROWS=ROWS (the
 fused and split variants; MODE alone leaves it unset, the kernels' own choice), MODE:ROWS:FILL_ROWS also
 PSEUDOSTEREO_CUDA_FILL_ROWS=FILL_ROWS (the split forward's fill bands; ROWS may be empty: split::4),
 MODE:ROWS:FILL_ROWS:THREADS also PSEUDOSTEREO_CUDA_FILL_THREADS=THREADS (the split fill's block: split:::128),
-and MODE:ROWS:FILL_ROWS:THREADS:SPLAT also PSEUDOSTEREO_CUDA_SPLIT_SPLAT=SPLAT (the split forward's splat, band or
-rows: split::::rows).
+MODE:ROWS:FILL_ROWS:THREADS:SPLAT also PSEUDOSTEREO_CUDA_SPLIT_SPLAT=SPLAT (the split forward's splat, band or
+rows: split::::rows), and MODE:ROWS:FILL_ROWS:THREADS:SPLAT:FILL also PSEUDOSTEREO_CUDA_SPLIT_FILL=FILL (the split
+forward's fill, band or warp: split:::::warp).
 bench_render.py stays the benchmark against the reference; this is the tool that sets auto's thresholds.
 """
 from __future__ import annotations
@@ -54,22 +56,25 @@ def parse_shape(text):
 
 
 def parse_mode(text):
-    """MODE[:ROWS[:FILL_ROWS[:THREADS[:SPLAT]]]] -> (MODE, ROWS, FILL_ROWS, THREADS, SPLAT, each None where not
-    given): ROWS a band's own rows (PSEUDOSTEREO_CUDA_BAND_ROWS), FILL_ROWS those of the split forward's fill
-    (PSEUDOSTEREO_CUDA_FILL_ROWS), each from 1 to 256 or empty for the kernels' own choice (launch.cuh); THREADS
+    """MODE[:ROWS[:FILL_ROWS[:THREADS[:SPLAT[:FILL]]]]] -> (MODE, ROWS, FILL_ROWS, THREADS, SPLAT, FILL, each None
+    where not given): ROWS a band's own rows (PSEUDOSTEREO_CUDA_BAND_ROWS), FILL_ROWS those of the split forward's
+    fill (PSEUDOSTEREO_CUDA_FILL_ROWS), each from 1 to 256 or empty for the kernels' own choice (launch.cuh); THREADS
     the split fill's block, 128 or 256 (PSEUDOSTEREO_CUDA_FILL_THREADS), or empty; SPLAT the split forward's
-    splat, band or rows (PSEUDOSTEREO_CUDA_SPLIT_SPLAT), or empty."""
+    splat, band or rows (PSEUDOSTEREO_CUDA_SPLIT_SPLAT), or empty; FILL the split forward's fill, band or warp
+    (PSEUDOSTEREO_CUDA_SPLIT_FILL), or empty."""
     mode, *settings = text.split(":")
     rows_ok = all(r == "" or (r.isdigit() and 1 <= int(r) <= 256) for r in settings[:2])
     threads_ok = len(settings) < 3 or settings[2] in ("", "128", "256")
     splat_ok = len(settings) < 4 or settings[3] in ("", "band", "rows")
-    if len(settings) > 4 or (settings and not any(settings)) or not (rows_ok and threads_ok and splat_ok):
-        raise argparse.ArgumentTypeError("expected MODE[:ROWS[:FILL_ROWS[:THREADS[:SPLAT]]]] with ROWS and FILL_ROWS "
-                                         "from 1 to 256, THREADS 128 or 256 and SPLAT band or rows (any of them "
-                                         f"empty), got '{text}'")
+    fill_ok = len(settings) < 5 or settings[4] in ("", "band", "warp")
+    if len(settings) > 5 or (settings and not any(settings)) or not (rows_ok and threads_ok and splat_ok and fill_ok):
+        raise argparse.ArgumentTypeError("expected MODE[:ROWS[:FILL_ROWS[:THREADS[:SPLAT[:FILL]]]]] with ROWS and "
+                                         "FILL_ROWS from 1 to 256, THREADS 128 or 256, SPLAT band or rows and FILL "
+                                         f"band or warp (any of them empty), got '{text}'")
     rows, fill_rows, threads = (int(r) if r else None for r in (settings + ["", "", ""])[:3])
     splat = settings[3] if len(settings) > 3 and settings[3] else None
-    return mode, rows, fill_rows, threads, splat
+    split_fill = settings[4] if len(settings) > 4 and settings[4] else None
+    return mode, rows, fill_rows, threads, splat, split_fill
 
 
 def mode_arg(text):
@@ -79,10 +84,11 @@ def mode_arg(text):
 
 def time_mode(mode, fwd_fns, bwd_fns):
     # read by the op at every call, so also at graph capture
-    fill, rows, fill_rows, threads, splat = parse_mode(mode)
+    fill, rows, fill_rows, threads, splat, split_fill = parse_mode(mode)
     os.environ["PSEUDOSTEREO_CUDA_FILL"] = fill
     for name, value in (("PSEUDOSTEREO_CUDA_BAND_ROWS", rows), ("PSEUDOSTEREO_CUDA_FILL_ROWS", fill_rows),
-                        ("PSEUDOSTEREO_CUDA_FILL_THREADS", threads), ("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", splat)):
+                        ("PSEUDOSTEREO_CUDA_FILL_THREADS", threads), ("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", splat),
+                        ("PSEUDOSTEREO_CUDA_SPLIT_FILL", split_fill)):
         if value is None:
             os.environ.pop(name, None)
         else:

@@ -65,16 +65,19 @@ def test_sweep_fill_parses_its_shapes_and_tables(capsys):
     for bad in ("8x3", "8x3x256x0", "8x3xax512"):
         with pytest.raises(argparse.ArgumentTypeError, match="expected BxCxHxW"):
             sweep_fill.parse_shape(bad)
-    assert sweep_fill.parse_mode("fused") == ("fused", None, None, None, None)
-    assert sweep_fill.parse_mode("fused:6") == ("fused", 6, None, None, None)
-    assert sweep_fill.parse_mode("split:8:3") == ("split", 8, 3, None, None)
-    assert sweep_fill.parse_mode("split::4") == ("split", None, 4, None, None)
-    assert sweep_fill.parse_mode("split:::128") == ("split", None, None, 128, None)
-    assert sweep_fill.parse_mode("split::8:256") == ("split", None, 8, 256, None)
-    assert sweep_fill.parse_mode("split::::rows") == ("split", None, None, None, "rows")
-    assert sweep_fill.parse_mode("split::8:128:band") == ("split", None, 8, 128, "band")
+    assert sweep_fill.parse_mode("fused") == ("fused", None, None, None, None, None)
+    assert sweep_fill.parse_mode("fused:6") == ("fused", 6, None, None, None, None)
+    assert sweep_fill.parse_mode("split:8:3") == ("split", 8, 3, None, None, None)
+    assert sweep_fill.parse_mode("split::4") == ("split", None, 4, None, None, None)
+    assert sweep_fill.parse_mode("split:::128") == ("split", None, None, 128, None, None)
+    assert sweep_fill.parse_mode("split::8:256") == ("split", None, 8, 256, None, None)
+    assert sweep_fill.parse_mode("split::::rows") == ("split", None, None, None, "rows", None)
+    assert sweep_fill.parse_mode("split::8:128:band") == ("split", None, 8, 128, "band", None)
+    assert sweep_fill.parse_mode("split:::::warp") == ("split", None, None, None, None, "warp")
+    assert sweep_fill.parse_mode("split::::rows:band") == ("split", None, None, None, "rows", "band")
     for bad in ("fused:", "fused:0", "fused:257", "fused:x", "split::", "split:1:2:3", "split:4:0", "split:::64",
-                "split:1:2:128:4", "split:::", "split::::fused", "split::::", "split:1:2:128:rows:5"):
+                "split:1:2:128:4", "split:::", "split::::fused", "split::::", "split:1:2:128:rows:5",
+                "split:::::tile", "split:::::", "split:1:2:128:rows:warp:x"):
         with pytest.raises(argparse.ArgumentTypeError, match="MODE\\[:ROWS"):
             sweep_fill.parse_mode(bad)
     result = dict(shape="8x3x256x512", rows=2048, times={"pixel": (60e-6, 190e-6), "term": (80e-6, 140e-6)})

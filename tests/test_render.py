@@ -718,30 +718,108 @@ def test_cuda_split_splat_by_width_and_setting(monkeypatch):
 
 
 @pytest.mark.cuda
+@pytest.mark.parametrize("fill", ["band", "warp"])
 @pytest.mark.parametrize("pdl", ["0", "1"])
 @pytest.mark.parametrize("splat", ["band", "rows"])
 @pytest.mark.parametrize("case", [0, 3, 5, 12, 13])
-def test_cuda_split_dependent_launch_is_bitwise_group(case, splat, pdl, monkeypatch):
-    """The split forward's fill as a dependent launch of the splat and as a plain one (PSEUDOSTEREO_CUDA_PDL), after
-    either splat, equals group bitwise; also when captured and replayed in a CUDA graph, as bench_render.py times
-    it."""
+def test_cuda_split_dependent_launch_is_bitwise_group(case, splat, pdl, fill, monkeypatch):
+    """The split forward's fill (either, PSEUDOSTEREO_CUDA_SPLIT_FILL) as a dependent launch of the splat and as a
+    plain one (PSEUDOSTEREO_CUDA_PDL), after either splat, equals group bitwise, and so does the backward (with warp,
+    the warp backward's gather as a dependent launch of its term launch or a plain one); also forward and backward
+    captured and replayed in a CUDA graph, as bench_render.py times them."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_PDL", pdl)
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", splat)
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", fill)
     assert_fill_mode_is_bitwise_group(case, "split", monkeypatch)
     image, disp = random_render_inputs(4, 3, 64, 512, seed=case, device="cuda")
-    want = kernel(image, disp, 1.0, 4)
+    g, gd = torch.rand_like(image), torch.rand_like(disp)
+
+    def both():
+        out = kernel(image, disp, 1.0, 4)
+        return (*out, *torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, 4))
+
+    want = both()
     graph = torch.cuda.CUDAGraph()
     with torch.cuda.graph(graph):
-        got = kernel(image, disp, 1.0, 4)
+        got = both()
     for _ in range(3):
-        for g in got:
-            g.zero_()
+        for t in got:
+            t.zero_()
         graph.replay()
         torch.cuda.synchronize()
         for a, b in zip(got, want):
             torch.testing.assert_close(a, b, rtol=0, atol=0, equal_nan=True)
+
+
+@pytest.mark.cuda
+@pytest.mark.parametrize("splat", ["band", "rows"])
+@pytest.mark.parametrize("case", range(len(CUDA_FILL_CASES)))
+def test_cuda_split_warp_fill_is_bitwise_group(case, splat, monkeypatch):
+    """The split forward with the warp fill (PSEUDOSTEREO_CUDA_SPLIT_FILL=warp, fill_warp.cuh: a warp a tile, the
+    values between passes in the outputs, halo pixels stored by every tile that fills them) after either splat, and
+    the warp backward (fill_warp_backward.cuh, fill_iters 1 to 7; fused's beyond), equal group bitwise at every case
+    of the suite."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_SPLAT", splat)
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", "warp")
+    assert_fill_mode_is_bitwise_group(case, "split", monkeypatch)
+
+
+@pytest.mark.cuda
+@pytest.mark.parametrize("shape, fill_iters", [((2, 3, 64, 2048), 2), ((2, 3, 64, 2048), 4), ((1, 3, 40, 333), 8),
+                                               ((1, 2, 6, 40000), 4)])
+def test_cuda_split_warp_fill_dense_levels_and_wide_rows(shape, fill_iters, monkeypatch):
+    """The warp fill where most pixels are holes of every level (stretched_render_inputs: lists of several entries
+    a lane) and at W = 40000 (no width limit of its own): split with the warp fill equals the band fill (where that
+    runs) and group bitwise, and all equal the CPU kernel."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    image, disp = stretched_render_inputs(*shape, "cuda")
+    assert kernel(image, disp, 1.0, fill_iters)[2].float().mean() > 0.5
+    results = []
+    for m, fill in (("group", ""), ("split", "warp"), ("split", "band")):
+        if fill == "band" and shape[3] > 2048:
+            continue  # (beyond the band fill's shared memory: split would run as the band fill could not)
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", m)
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", fill)
+        results.append(kernel(image, disp, 1.0, fill_iters))
+    cpu = kernel(image.cpu(), disp.cpu(), 1.0, fill_iters)
+    for got in results[1:]:
+        for a, b, c in zip(results[0], got, cpu):
+            torch.testing.assert_close(b, a, rtol=0, atol=0, equal_nan=True)
+            torch.testing.assert_close(b.cpu(), c, rtol=0, atol=0, equal_nan=True)
+
+
+@pytest.mark.cuda
+def test_cuda_split_fill_by_setting(monkeypatch):
+    """PSEUDOSTEREO_CUDA_SPLIT_FILL picks the split forward's second launch and the split backward: band runs
+    render_split_fill_kernel and the fused backward, warp render_warp_fill_kernel and the warp backward's two launches
+    (render_warp_terms_kernel, render_warp_gather_kernel) for fill_iters up to 7, the fused backward at 8 (unset or
+    empty: launch.cuh's kSplitWarpFillDefault); any other value is an error that names the variable."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "split")
+    image, disp = random_render_inputs(2, 3, 40, 96, device="cuda")
+    g, gd = torch.rand_like(image), torch.rand_like(disp)
+    warp_bwd = ["render_warp_terms_kernel", "render_warp_gather_kernel"]
+    for setting, fill_iters, name, bwd_names in (("band", 4, "render_split_fill_kernel", ["render_fused_backward"]),
+                                                 ("warp", 4, "render_warp_fill_kernel", warp_bwd),
+                                                 ("warp", 7, "render_warp_fill_kernel", warp_bwd),
+                                                 ("warp", 8, "render_warp_fill_kernel", ["render_fused_backward"])):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", setting)
+        fwd = pseudostereo_kernel_names(lambda: kernel(image, disp, 1.0, fill_iters))
+        assert len(fwd) == 2 and name in fwd[1], (setting, fwd)
+        out = kernel(image, disp, 1.0, fill_iters)
+        bwd = pseudostereo_kernel_names(
+            lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, fill_iters))
+        assert len(bwd) == len(bwd_names) and all(w in n for w, n in zip(bwd_names, bwd)), (setting, fill_iters, bwd)
+    for bad in ("tile", "WARP", "1"):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", bad)
+        with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_SPLIT_FILL must be band or warp"):
+            kernel(image, disp, 1.0, 4)
 
 
 @pytest.mark.cuda

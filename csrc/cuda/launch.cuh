@@ -61,7 +61,10 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //          landed masks where fused splats its halo rows again (fused_forward.cuh, render_split_fill_kernel), for
 //          fill_iters <= 8 and W <= 65535 (else as fused; auto's forward where it was measured fastest, above);
 //          the backward runs fused's. PSEUDOSTEREO_CUDA_BAND_ROWS sets the splat's band rows,
-//          PSEUDOSTEREO_CUDA_FILL_ROWS the fill's (default: fused_band_rows's choice).
+//          PSEUDOSTEREO_CUDA_FILL_ROWS the fill's (default: fused_band_rows's choice). With
+//          PSEUDOSTEREO_CUDA_SPLIT_FILL=warp (cuda_split_warp_fill below) the fill is a warp a tile instead
+//          (fill_warp.cuh, any W), and the backward for fill_iters <= 7 the warp backward's two launches
+//          (fill_warp_backward.cuh).
 // The forward and the backward choose on their own: the backward reads only the hole and valid masks, so any
 // forward pairs with any backward. Timings per variant and shape: docs/benchmarks.md. Read at every call, so
 // tests and benchmarks can switch it.
@@ -115,6 +118,19 @@ inline bool cuda_split_rows_splat(int64_t rows, int64_t W) {
   TORCH_CHECK(std::strcmp(v, "band") == 0 || std::strcmp(v, "rows") == 0,
               "PSEUDOSTEREO_CUDA_SPLIT_SPLAT must be band or rows, got '", v, "'");
   return std::strcmp(v, "rows") == 0;
+}
+
+// The split forward's fill (render_kernel.cu, render_split): render_split_fill_kernel ("band": a block a band of
+// rows, fused_forward.cuh; the split backward is then fused's) or render_warp_fill_kernel ("warp": a warp a tile,
+// fill_warp.cuh; the split backward the warp backward, fill_warp_backward.cuh, render_backward_kernel.cu).
+// PSEUDOSTEREO_CUDA_SPLIT_FILL names one; unset or empty, kSplitWarpFillDefault. Read at every call, like the mode.
+constexpr bool kSplitWarpFillDefault = false;
+inline bool cuda_split_warp_fill() {
+  const char* v = std::getenv("PSEUDOSTEREO_CUDA_SPLIT_FILL");
+  if (v == nullptr || *v == '\0') return kSplitWarpFillDefault;
+  TORCH_CHECK(std::strcmp(v, "band") == 0 || std::strcmp(v, "warp") == 0,
+              "PSEUDOSTEREO_CUDA_SPLIT_FILL must be band or warp, got '", v, "'");
+  return std::strcmp(v, "warp") == 0;
 }
 
 // auto's range for the split forward, from the H200 sweep of 2026-12-24 on a0a381d's kernels (docs/benchmarks.md,

@@ -12,6 +12,8 @@
 // With band, row_list_kernel and then fill_band_backward_kernel (fill_band.cuh): the term passes and the gather in
 // one launch, a block per band of rows.
 // With fused, render_fused_backward_kernel (fused_backward.cuh) does all of it in one launch, from the masks.
+// With split and PSEUDOSTEREO_CUDA_SPLIT_FILL=warp, render_warp_terms_kernel (a warp a tile: levels, term passes,
+// the edge pixels' extra gradients) and render_warp_gather_kernel (fill_warp_backward.cuh), two launches.
 // With PSEUDOSTEREO_CUDA_FILL=tile (launch.cuh), fill_backward_tiles_kernel replaces 1-2 and gather_rows_kernel
 // replaces 3 (fill_tiles.cuh); with bits, fill_bits_backward_kernel replaces 1-2 and gather_rows_smem_kernel 3
 // (fill_bits.cuh; gather_rows_kernel where one plane of a row does not fit 48 KB). The results are bitwise the
@@ -29,6 +31,7 @@
 #include "cuda/fill_band.cuh"
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "cuda/fill_warp_backward.cuh"
 #include "cuda/fused_backward.cuh"
 #include "cuda/hole_lists.cuh"
 #include "cuda/launch.cuh"
@@ -178,6 +181,64 @@ bool render_backward_fused(const at::Tensor& grad, const at::Tensor& grad_d, con
   return fits;
 }
 
+// The split backward with the warp fill (PSEUDOSTEREO_CUDA_SPLIT_FILL=warp, fill_warp_backward.cuh): the term
+// launch, then the gather as its programmatic dependent launch where the device has them (cuda_pdl), for
+// 1 <= F <= kWarpBackwardMaxFill; returns false otherwise.
+bool render_backward_warp(const at::Tensor& grad, const at::Tensor& grad_d, const at::Tensor& disparity,
+                          const at::Tensor& hole, const at::Tensor& valid, at::Tensor& gimg, at::Tensor& gdisp,
+                          double baseline, int F) {
+  if (F < 1 || F > kWarpBackwardMaxFill) return false;
+  const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
+  int major = 0;
+  C10_CUDA_CHECK(cudaDeviceGetAttribute(&major, cudaDevAttrComputeCapabilityMajor, grad.get_device()));
+  cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
+  const int64_t words = (W + 31) / 32;
+  const at::Tensor masks = at::empty({2 * B * H * words}, hole.options().dtype(at::kInt));
+  uint32_t* const edge = reinterpret_cast<uint32_t*>(masks.data_ptr<int>());
+  uint32_t* const fallback = edge + B * H * words;
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "render_backward_warp_image", [&] {
+    using img_t = scalar_t;
+    using img_acc = at::opmath_type<img_t>;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disparity.scalar_type(), "render_backward_warp_disp",
+                                    [&] {
+      using disp_t = scalar_t;
+      using disp_acc = at::opmath_type<disp_t>;
+      TORCH_CHECK(grad_d.scalar_type() == disparity.scalar_type(),
+                  "grad_rendered_disparity must have the disparity's dtype ", disparity.scalar_type());
+      // only entries the term launch writes are read
+      const at::Tensor term = at::empty({B, C, H, W}, grad.options().dtype(c10::CppTypeToScalarType<img_acc>::value));
+      const at::Tensor term_d =
+          at::empty({B, 1, H, W}, grad_d.options().dtype(c10::CppTypeToScalarType<disp_acc>::value));
+      const int64_t tiles = warp_backward_tiles(B, H, W, F).tiles, per_block = kWarpFillThreads / 32;
+      const int64_t grid = std::min<int64_t>((tiles + per_block - 1) / per_block, int64_t(1) << 20);
+      render_warp_terms_kernel<img_t, disp_t><<<grid, kWarpFillThreads, warp_backward_smem_bytes(kWarpFillThreads),
+                                                stream>>>(
+          grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), hole.data_ptr<bool>(), term.data_ptr<img_acc>(),
+          term_d.data_ptr<disp_acc>(), edge, fallback, B, C, H, W, F);
+      C10_CUDA_KERNEL_LAUNCH_CHECK();
+      cudaLaunchConfig_t config = {};
+      config.gridDim = dim3(static_cast<unsigned>(std::min<int64_t>(B * H, int64_t(1) << 20)));
+      config.blockDim = dim3(static_cast<unsigned>(kWarpGatherThreads));
+      config.stream = stream;
+      cudaLaunchAttribute attribute = {};
+      attribute.id = cudaLaunchAttributeProgrammaticStreamSerialization;
+      attribute.val.programmaticStreamSerializationAllowed = 1;
+      if (major >= 9 && cuda_pdl()) {
+        config.attrs = &attribute;
+        config.numAttrs = 1;
+      }
+      C10_CUDA_CHECK(cudaLaunchKernelEx(&config, render_warp_gather_kernel<img_t, disp_t>, grad.data_ptr<img_t>(),
+                                        grad_d.data_ptr<disp_t>(), disparity.data_ptr<disp_t>(), valid.data_ptr<bool>(),
+                                        static_cast<const img_acc*>(term.data_ptr<img_acc>()),
+                                        static_cast<const disp_acc*>(term_d.data_ptr<disp_acc>()),
+                                        static_cast<const uint32_t*>(edge), static_cast<const uint32_t*>(fallback),
+                                        gimg.data_ptr<img_t>(), gdisp.data_ptr<disp_t>(), B, C, H, W,
+                                        static_cast<float>(baseline), F));
+    });
+  });
+  return true;
+}
+
 std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_rendered_in,
                                                         const at::Tensor& grad_rdisp_in,
                                                         const at::Tensor& disparity_in, const at::Tensor& hole_in,
@@ -198,7 +259,11 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const int F = effective_fill_iters(fill_iters, H, W);
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
   FillMode mode = cuda_fill_mode(B * H, W, F, true);
-  if (mode == FillMode::kSplit) mode = FillMode::kFused;  // split differs from fused only in its forward
+  if (mode == FillMode::kSplit) {  // the warp backward with the warp fill, else fused's
+    if (cuda_split_warp_fill() && render_backward_warp(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F))
+      return {gimg, gdisp};
+    mode = FillMode::kFused;
+  }
   if (mode == FillMode::kFused) {
     if (render_backward_fused(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F)) return {gimg, gdisp};
     // beyond the fused kernel's range: auto's per-pass choice, else (fused named) the pixel kernels

@@ -25,7 +25,8 @@
 //   With PSEUDOSTEREO_CUDA_FILL=fused, render_fused_kernel (fused_forward.cuh) does steps 1 and 2 in one launch, a
 //   block per band of rows that splats its halo rows again. With PSEUDOSTEREO_CUDA_FILL=split, the same kernel
 //   without halo rows (or, at wide rows, splat_rows_kernel) does step 1 and writes the landed masks, and
-//   render_split_fill_kernel does step 2.
+//   render_split_fill_kernel (a block a band of rows) or render_warp_fill_kernel (fill_warp.cuh, a warp a tile;
+//   PSEUDOSTEREO_CUDA_SPLIT_FILL, launch.cuh) does step 2.
 // The backward is in render_backward_kernel.cu (a second translation unit, so the two compile in parallel).
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
@@ -40,6 +41,7 @@
 #include "cuda/fill_band.cuh"
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "cuda/fill_warp.cuh"
 #include "cuda/fused_forward.cuh"
 #include "cuda/hole_lists.cuh"
 #include "cuda/launch.cuh"
@@ -222,7 +224,9 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
           slots ? C * sizeof(img_t) : 0, slots ? sizeof(disp_t) : 0);
       if (L.slot_cap == 0) fill = fill_with(false);
       const bool rows_splat = cuda_split_rows_splat(B * H, W);
-      if ((!rows_splat && S.smem > static_cast<size_t>(smem_optin)) || L.smem > static_cast<size_t>(smem_optin))
+      const bool warp_fill = cuda_split_warp_fill() && F <= kWarpFillMaxFill;
+      if ((!rows_splat && S.smem > static_cast<size_t>(smem_optin)) ||
+          (!warp_fill && L.smem > static_cast<size_t>(smem_optin)))
         return;
       fits = true;
       const int64_t words = (W + 31) / 32;
@@ -240,28 +244,38 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
             S.counts_offset, landed_p);
         C10_CUDA_KERNEL_LAUNCH_CHECK();
       }
+      // the fill as a programmatic dependent launch where the device has them (cuda_pdl, launch.cuh): its blocks
+      // wait in the kernel (pdl_wait) for the splat's writes
+      auto launch_fill = [&](auto kernel, int64_t grid, int block, size_t smem, auto... args) {
+        cudaLaunchConfig_t config = {};
+        config.gridDim = dim3(static_cast<unsigned>(grid));
+        config.blockDim = dim3(static_cast<unsigned>(block));
+        config.dynamicSmemBytes = smem;
+        config.stream = stream;
+        cudaLaunchAttribute attribute = {};
+        attribute.id = cudaLaunchAttributeProgrammaticStreamSerialization;
+        attribute.val.programmaticStreamSerializationAllowed = 1;
+        if (major >= 9 && cuda_pdl()) {
+          config.attrs = &attribute;
+          config.numAttrs = 1;
+        }
+        C10_CUDA_CHECK(cudaLaunchKernelEx(&config, kernel, args...));
+      };
+      if (warp_fill) {  // a warp a tile, kWarpFillThreads / 32 tiles a block
+        const int64_t tiles = warp_fill_tiles(B, H, W, F).tiles, per_block = kWarpFillThreads / 32;
+        const int64_t grid = std::min<int64_t>((tiles + per_block - 1) / per_block, int64_t(1) << 20);
+        launch_fill(render_warp_fill_kernel<img_t, disp_t>, grid, kWarpFillThreads,
+                    warp_fill_smem_bytes(kWarpFillThreads), static_cast<const uint32_t*>(landed_p),
+                    out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(), B, C, H, W, F);
+        return;
+      }
       const int64_t grid = fused_grid(fill, L.smem, smem_optin, threads, L.bands, sms);
       const at::Tensor simg = at::empty({grid * 2 * (F - 1) * C * W}, image.options());
       const at::Tensor sdisp = at::empty({grid * 2 * (F - 1) * W}, disparity.options());
-      // a programmatic dependent launch where the device has them (cuda_pdl, launch.cuh): the fill's blocks wait
-      // in the kernel (pdl_wait) for the splat's writes
-      cudaLaunchConfig_t config = {};
-      config.gridDim = dim3(static_cast<unsigned>(grid));
-      config.blockDim = dim3(static_cast<unsigned>(threads));
-      config.dynamicSmemBytes = L.smem;
-      config.stream = stream;
-      cudaLaunchAttribute attribute = {};
-      attribute.id = cudaLaunchAttributeProgrammaticStreamSerialization;
-      attribute.val.programmaticStreamSerializationAllowed = 1;
-      if (major >= 9 && cuda_pdl()) {
-        config.attrs = &attribute;
-        config.numAttrs = 1;
-      }
-      C10_CUDA_CHECK(cudaLaunchKernelEx(&config, fill, static_cast<const uint32_t*>(landed_p), out.data_ptr<img_t>(),
-                                        rdisp.data_ptr<disp_t>(), simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B,
-                                        C, H, W, F, L.R, L.bands_per_image, L.masks_offset, L.counts_offset,
-                                        L.list_cap, L.slot_cap, L.map_offset, L.slot_img_offset,
-                                        L.slot_disp_offset));
+      launch_fill(fill, grid, threads, L.smem, static_cast<const uint32_t*>(landed_p), out.data_ptr<img_t>(),
+                  rdisp.data_ptr<disp_t>(), simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R,
+                  L.bands_per_image, L.masks_offset, L.counts_offset, L.list_cap, L.slot_cap, L.map_offset,
+                  L.slot_img_offset, L.slot_disp_offset);
     });
   });
   return fits;

@@ -10,6 +10,8 @@
 #include "cuda/fill_band.cuh"
 #include "cuda/fill_bits.cuh"
 #include "cuda/fill_tiles.cuh"
+#include "cuda/fill_warp.cuh"
+#include "cuda/fill_warp_backward.cuh"
 #include "cuda/fused_backward.cuh"
 #include "cuda/fused_forward.cuh"
 #include "cuda/hole_lists.cuh"
@@ -23,6 +25,7 @@ alignas(16) unsigned char gather_smem[48 * 1024];  // fill_bits.cuh's row gather
 alignas(16) unsigned long long smem_keys[4160];    // splat.cuh's row z-buffer and won bits (W <= 4096)
 alignas(16) unsigned char band_levels[64 * 1024];  // fill_band.cuh's level map
 alignas(16) unsigned char fused_smem[512 * 1024];  // fused_forward.cuh's z-buffers, lists and masks
+alignas(16) unsigned char warp_fill_smem[8 * kWarpFillSmemPerWarp];  // fill_warp.cuh's lists and masks
 
 // Blocks an SM of an H100 or H200 for a fused kernel held to `by_registers` blocks by its registers, with smem bytes
 // of dynamic shared memory: 228 KB an SM, 1 KB of it reserved per block, 227 KB the most one block may have.
@@ -403,6 +406,35 @@ std::vector<at::Tensor> fwd_fused(at::Tensor image, at::Tensor disp, double base
   return {out, rdisp, hole, valid};
 }
 
+// The split forward's splat as render_split launches it: render_fused_kernel<..., true> (bands of S.R own rows, no
+// halo) or, with rows_splat, splat_rows_kernel (a block a row, keys in shared memory where they fit smem_keys, else in
+// global scratch), writing the outputs and the landed masks.
+template <typename img_t, typename disp_t>
+void split_splat_emulated(const at::Tensor& image, const at::Tensor& disp, at::Tensor& out, at::Tensor& rdisp,
+                          at::Tensor& hole, at::Tensor& valid, uint32_t* landed_p, double baseline, int F,
+                          const FusedLaunch& S, bool rows_splat) {
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  if (rows_splat) {  // splat_rows_kernel as render_split launches it at wide rows
+    const bool use_smem = splat_smem_bytes(W, true) <= sizeof(smem_keys);
+    at::Tensor scratch = at::full({use_smem ? 0 : B * H * W}, -1, image.options().dtype(at::kLong));
+    run_block(static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32)), [&] {
+      splat_rows_kernel_for<img_t, disp_t>(W)(
+          image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+          hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr,
+          use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), nullptr,
+          nullptr, nullptr, B * H, C, H, W, static_cast<float>(baseline), true, F, landed_p);
+    });
+  } else {
+    run_block(kFusedThreads, [&] {
+      render_fused_kernel<img_t, disp_t, true>(
+          image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
+          hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W,
+          static_cast<float>(baseline), F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset,
+          S.counts_offset, landed_p);
+    });
+  }
+}
+
 // The split forward as render_kernel.cu runs it: render_fused_kernel<..., true> (bands of `rows` own rows, no halo)
 // writing the outputs and the landed masks, then render_split_fill_kernel with bands of `fill_rows` own rows (each
 // fused_launch's or split_fill_launch's choice for 132 SMs when 0). Outputs and scratch start as NaN and the landed
@@ -450,31 +482,50 @@ std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double base
     using img_t = scalar_t;
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
       using disp_t = scalar_t;
-      if (rows_splat) {  // splat_rows_kernel as render_split launches it at wide rows
-        const bool use_smem = splat_smem_bytes(W, true) <= sizeof(smem_keys);
-        at::Tensor scratch = at::full({use_smem ? 0 : B * H * W}, -1, image.options().dtype(at::kLong));
-        run_block(static_cast<int>(std::min<int64_t>(kThreads, ((W + 31) / 32) * 32)), [&] {
-          splat_rows_kernel_for<img_t, disp_t>(W)(
-              image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-              hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr,
-              use_smem ? nullptr : reinterpret_cast<unsigned long long*>(scratch.data_ptr<int64_t>()), nullptr,
-              nullptr, nullptr, B * H, C, H, W, static_cast<float>(baseline), true, F, landed_p);
-        });
-      } else {
-        run_block(kFusedThreads, [&] {
-          render_fused_kernel<img_t, disp_t, true>(
-              image.data_ptr<img_t>(), disp.data_ptr<disp_t>(), out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(),
-              hole.data_ptr<bool>(), valid.data_ptr<bool>(), nullptr, nullptr, B, C, H, W,
-              static_cast<float>(baseline), F, S.R, S.bands_per_image, S.winners_offset, S.masks_offset,
-              S.counts_offset, landed_p);
-        });
-      }
+      split_splat_emulated<img_t, disp_t>(image, disp, out, rdisp, hole, valid, landed_p, baseline, F, S, rows_splat);
       run_block(threads, [&] {
         auto fill = slot_cap > 0 ? render_split_fill_kernel<img_t, disp_t, kFusedThreads, true>
                                  : render_split_fill_kernel<img_t, disp_t, kFusedThreads, false>;
         fill(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(), simg.data_ptr<img_t>(),
              sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R, L.bands_per_image, L.masks_offset, L.counts_offset, cap,
              slot_cap, L.map_offset, L.slot_img_offset, L.slot_disp_offset);
+      });
+    });
+  });
+  return {out, rdisp, hole, valid};
+}
+
+// The split forward with the warp fill (fill_warp.cuh) as render_split runs it under PSEUDOSTEREO_CUDA_SPLIT_FILL=warp:
+// the splat as fwd_split's (bands of `rows` own rows, or rows_splat), then render_warp_fill_kernel as one block of
+// `threads` threads (its warps take the tiles in turn). Outputs start as NaN and the landed masks as all ones, as in
+// fwd_split.
+std::vector<at::Tensor> fwd_split_warp(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters,
+                                       int64_t rows, bool rows_splat, int64_t threads) {
+  check_render_inputs(image, disp, baseline, fill_iters);
+  image = image.contiguous();
+  disp = disp.contiguous();
+  const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
+  const int F = effective_fill_iters(fill_iters, H, W);
+  TORCH_CHECK(F >= 1 && F <= kWarpFillMaxFill && W <= kFusedMaxWidth, "fwd_split_warp: outside the warp fill's range");
+  TORCH_CHECK(threads % 32 == 0 && threads >= 32 && threads <= kWarpFillThreads, "fwd_split_warp: threads");
+  TORCH_CHECK(warp_fill_smem_bytes(static_cast<int>(threads)) <= sizeof(warp_fill_smem), "fwd_split_warp: shared memory");
+  const FusedLaunch S = fused_launch(B, H, W, 0, rows, 132, emulated_fused_blocks_per_sm);
+  TORCH_CHECK(rows_splat || S.smem <= sizeof(fused_smem), "the split splat needs ", S.smem, " bytes");
+  at::Tensor out = at::full(image.sizes(), NAN, image.options());
+  at::Tensor rdisp = at::full(disp.sizes(), NAN, disp.options());
+  at::Tensor hole = at::ones(disp.sizes(), disp.options().dtype(at::kBool));
+  at::Tensor valid = at::ones(disp.sizes(), disp.options().dtype(at::kBool));
+  at::Tensor landed = at::full({B * H * ((W + 31) / 32)}, -1, image.options().dtype(at::kInt));
+  if (B * H * W == 0) return {out, rdisp, hole, valid};
+  uint32_t* const landed_p = reinterpret_cast<uint32_t*>(landed.data_ptr<int>());
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, image.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      split_splat_emulated<img_t, disp_t>(image, disp, out, rdisp, hole, valid, landed_p, baseline, F, S, rows_splat);
+      run_block(static_cast<int>(threads), [&] {
+        render_warp_fill_kernel<img_t, disp_t>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(), B, C, H, W,
+                                               F);
       });
     });
   });
@@ -555,6 +606,48 @@ std::vector<at::Tensor> bwd_fused(at::Tensor grad, at::Tensor grad_d, at::Tensor
   return {gimg, gdisp};
 }
 
+// The warp backward (fill_warp_backward.cuh) as render_backward_warp runs it: render_warp_terms_kernel as one block
+// of `threads` threads (its warps take the tiles in turn), then render_warp_gather_kernel as one block of
+// kWarpGatherThreads. The gradients and terms start as NaN and the edge and fallback masks as all ones, so an entry
+// left unwritten shows.
+std::vector<at::Tensor> bwd_split_warp(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole,
+                                       at::Tensor valid, double baseline, int64_t fill_iters, int64_t threads) {
+  const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
+  const int F = effective_fill_iters(fill_iters, H, W);
+  TORCH_CHECK(F >= 1 && F <= kWarpBackwardMaxFill, "bwd_split_warp: fill_iters ", F, " is outside its range");
+  TORCH_CHECK(threads % 32 == 0 && threads >= 32 && threads <= kWarpFillThreads, "bwd_split_warp: threads");
+  TORCH_CHECK(warp_backward_smem_bytes(static_cast<int>(threads)) <= sizeof(warp_fill_smem), "bwd_split_warp: smem");
+  at::Tensor gimg = at::full(grad.sizes(), NAN, grad.options());
+  at::Tensor gdisp = at::full(grad_d.sizes(), NAN, grad_d.options());
+  if (B * H * W == 0) return {gimg, gdisp};
+  const int64_t words = (W + 31) / 32;
+  at::Tensor masks = at::full({2 * B * H * words}, -1, grad.options().dtype(at::kInt));
+  uint32_t* const edge = reinterpret_cast<uint32_t*>(masks.data_ptr<int>());
+  uint32_t* const fallback = edge + B * H * words;
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, grad.scalar_type(), "i", [&] {
+    using img_t = scalar_t;
+    using ia = at::opmath_type<img_t>;
+    AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
+      using disp_t = scalar_t;
+      using da = at::opmath_type<disp_t>;
+      at::Tensor term = at::full({B, C, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
+      at::Tensor term_d = at::full({B, 1, H, W}, NAN, grad_d.options().dtype(c10::CppTypeToScalarType<da>::value));
+      run_block(static_cast<int>(threads), [&] {
+        render_warp_terms_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(),
+                                                hole.data_ptr<bool>(), term.data_ptr<ia>(), term_d.data_ptr<da>(),
+                                                edge, fallback, B, C, H, W, F);
+      });
+      run_block(kWarpGatherThreads, [&] {
+        render_warp_gather_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(),
+                                                 disp.data_ptr<disp_t>(), valid.data_ptr<bool>(), term.data_ptr<ia>(),
+                                                 term_d.data_ptr<da>(), edge, fallback, gimg.data_ptr<img_t>(),
+                                                 gdisp.data_ptr<disp_t>(), B, C, H, W, static_cast<float>(baseline), F);
+      });
+    });
+  });
+  return {gimg, gdisp};
+}
+
 // The fill variant launch.cuh's cuda_fill_mode picks for a batch of `rows` rows (B * H) of width W with F fill
 // passes, by name: the choice the CUDA kernels make at every call, from PSEUDOSTEREO_CUDA_FILL.
 std::string fill_mode(int64_t rows, int64_t W, int F, bool backward) {
@@ -590,6 +683,8 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fwd_band", &fwd_band);
   m.def("fwd_fused", &fwd_fused);
   m.def("fwd_split", &fwd_split);
+  m.def("fwd_split_warp", &fwd_split_warp);
+  m.def("bwd_split_warp", &bwd_split_warp);
   m.def("fused_rows", &fused_rows);
   m.def("fused_div", &fused_div);
   m.def("bwd_fused", &bwd_fused);

@@ -1,0 +1,280 @@
+// The warp fill of the split forward (PSEUDOSTEREO_CUDA_SPLIT_FILL=warp, launch.cuh): after the split splat has
+// written every row's outputs (a landed pixel its winner's values, a hole its source pixel) and landed mask, one warp
+// does every fill pass of one tile, with no block barrier.
+//
+// A tile is R = 32 - 2F own rows by Q = 64 - 2F own columns; with F more on each side it is a region of 32 rows by 64
+// columns, so lane r holds region row r as one 64-bit mask (bit c: region column c). The lane loads its row's landed
+// bits (three words of the landed masks, one round trip), and the levels grow by shifts and two shuffles a pass:
+// D_k = (D_(k-1) grown by one pixel) & inside. Pass k lists the level-k pixels (D_k & ~D_(k-1)) at most F - k pixels
+// from the own tile, row-major, through a warp scan of the rows' counts, and the warp's lanes take the entries in
+// turn: each neighbour's values are loaded first (all planes), then summed in neighbour order and divided as
+// render_common.h's fill_mean does, so every value is the CPU kernel's bits. The levels of a region pixel k pixels
+// from the region's edge are exact up to k, and so are the values of the pixels a pass lists: those the own tile
+// needs, as in the tile variant's halo (fill_tiles.cuh).
+//
+// The values between passes live in `out` and `rdisp`: a tile writes each pixel it fills, own or halo, and reads
+// only values it wrote itself in an earlier pass (or the splat launch's landed ones). A halo pixel is also filled,
+// with the same bits, by the tile that owns it and by the other tiles whose halo holds it, so several warps may store
+// one value to one place in this launch; those stores and the loads of filled values are relaxed (volatile, which is
+// relaxed at system scope; atomic_ref on the host), and every load a tile makes of a pixel follows its own store of
+// the same bits there (the __syncwarp between passes orders the lanes), so what it reads is that value. No shared
+// memory is shared between warps, and no scratch outside the outputs is needed.
+#pragma once
+
+#include <ATen/OpMathType.h>
+
+#include <cstdint>
+#include <cstring>
+#if !defined(__CUDACC__)
+#include <atomic>  // the host emulation's relaxed accesses (tests/emulated_cuda)
+#endif
+
+#include "render_common.h"
+
+namespace pseudostereo {
+
+constexpr int kWarpFillThreads = 256;   // 8 warps a block, a tile a warp
+constexpr int kWarpFillMaxFill = 8;     // R = 32 - 2F >= 16 own rows, Q = 64 - 2F >= 48 own columns
+constexpr int kWarpFillListCap = 2048;  // a region's pixels: a pass's list always fits
+// a warp's shared memory: its list (16-bit entries, row << 6 | column) and its rows' D_(k-1) masks
+constexpr size_t kWarpFillSmemPerWarp = kWarpFillListCap * sizeof(uint16_t) + 32 * sizeof(uint64_t);
+
+// The tiles of a [B, ., H, W] batch for F passes (1 <= F <= kWarpFillMaxFill).
+struct WarpFillTiles {
+  int F, R, Q;
+  int64_t tiles_y, tiles_x, tiles;
+};
+PS_HD WarpFillTiles warp_fill_tiles(int64_t B, int64_t H, int64_t W, int F) {
+  const int R = 32 - 2 * F, Q = 64 - 2 * F;
+  const int64_t ty = (H + R - 1) / R, tx = (W + Q - 1) / Q;
+  return {F, R, Q, ty, tx, B * ty * tx};
+}
+PS_HD size_t warp_fill_smem_bytes(int threads) { return static_cast<size_t>(threads / 32) * kWarpFillSmemPerWarp; }
+
+PS_HD int warp_fill_popc(uint64_t v) {
+#if defined(__CUDA_ARCH__)
+  return __popcll(v);
+#else
+  return __builtin_popcountll(v);
+#endif
+}
+PS_HD int warp_fill_lowest(uint64_t v) {  // v != 0
+#if defined(__CUDA_ARCH__)
+  return __ffsll(static_cast<long long>(v)) - 1;
+#else
+  return __builtin_ctzll(v);
+#endif
+}
+// Bits lo .. hi - 1 (0 <= lo <= hi <= 64).
+PS_HD uint64_t warp_fill_bits(int lo, int hi) {
+  const uint64_t below_hi = hi >= 64 ? ~uint64_t{0} : ((uint64_t{1} << hi) - 1u);
+  const uint64_t below_lo = lo >= 64 ? ~uint64_t{0} : ((uint64_t{1} << lo) - 1u);
+  return below_hi & ~below_lo;
+}
+// Lane src's v (src in [0, 32)), for every lane of the full warp.
+__device__ __forceinline__ uint64_t warp_fill_shfl(uint64_t v, int src) {
+  const uint32_t lo = static_cast<uint32_t>(__shfl_sync(0xffffffffu, static_cast<int>(static_cast<uint32_t>(v)), src));
+  const uint32_t hi = static_cast<uint32_t>(__shfl_sync(0xffffffffu, static_cast<int>(static_cast<uint32_t>(v >> 32)), src));
+  return (static_cast<uint64_t>(hi) << 32) | lo;
+}
+
+// The relaxed loads and stores of the values a pass fills (see the top of the file), by their bits.
+template <int N>
+struct WarpFillBits;
+template <>
+struct WarpFillBits<2> {
+  using type = uint16_t;
+};
+template <>
+struct WarpFillBits<4> {
+  using type = uint32_t;
+};
+template <>
+struct WarpFillBits<8> {
+  using type = uint64_t;
+};
+#if defined(__CUDACC__)
+template <typename T>
+__device__ __forceinline__ T warp_fill_load(const T* p) {
+  using U = typename WarpFillBits<sizeof(T)>::type;
+  const U u = *reinterpret_cast<const volatile U*>(p);
+  T v;
+  std::memcpy(&v, &u, sizeof(T));
+  return v;
+}
+template <typename T>
+__device__ __forceinline__ void warp_fill_store(T* p, T v) {
+  using U = typename WarpFillBits<sizeof(T)>::type;
+  U u;
+  std::memcpy(&u, &v, sizeof(T));
+  *reinterpret_cast<volatile U*>(p) = u;
+}
+#else
+template <typename T>
+inline T warp_fill_load(const T* p) {
+  using U = typename WarpFillBits<sizeof(T)>::type;
+  const U u = std::atomic_ref<U>(*const_cast<U*>(reinterpret_cast<const U*>(p))).load(std::memory_order_relaxed);
+  T v;
+  std::memcpy(&v, &u, sizeof(T));
+  return v;
+}
+template <typename T>
+inline void warp_fill_store(T* p, T v) {
+  using U = typename WarpFillBits<sizeof(T)>::type;
+  U u;
+  std::memcpy(&u, &v, sizeof(T));
+  std::atomic_ref<U>(*reinterpret_cast<U*>(p)).store(u, std::memory_order_relaxed);
+}
+#endif
+
+// One round of a pixel's planes: NB image planes at img[0 .. NB) (each the pixel's place in its plane) and, with
+// kDisp, the disparity at *dsp; the neighbours in m (render_common.h's order), W the row stride. Every load of the
+// round is issued before any sum (a pixel's chain waits for memory once a round), and each plane is summed in
+// neighbour order and divided by n in its opmath type, as fill_mean does.
+template <int NB, bool kDisp, typename img_t, typename disp_t>
+__device__ __forceinline__ void warp_fill_round(img_t* const (&img)[NB > 0 ? NB : 1], disp_t* dsp, int64_t W,
+                                                uint32_t m, int n) {
+  using img_acc = at::opmath_type<img_t>;
+  using disp_acc = at::opmath_type<disp_t>;
+  img_t v[NB > 0 ? NB : 1][8];
+  disp_t dv[8];
+  PS_UNROLL
+  for (int i = 0; i < 8; ++i) {
+    const bool on = ((m >> i) & 1u) != 0u;
+    const int64_t o = nb_dy(i) * W + nb_dx(i);
+    PS_UNROLL
+    for (int q = 0; q < NB; ++q) v[q][i] = on ? warp_fill_load(img[q] + o) : img_t(0);
+    if (kDisp) dv[i] = on ? warp_fill_load(dsp + o) : disp_t(0);
+  }
+  PS_UNROLL
+  for (int q = 0; q < NB; ++q) {
+    img_acc s = img_acc(0);
+    PS_UNROLL
+    for (int i = 0; i < 8; ++i)
+      if ((m >> i) & 1u) s += static_cast<img_acc>(v[q][i]);
+    warp_fill_store(img[q], static_cast<img_t>(s / static_cast<img_acc>(n)));
+  }
+  if (kDisp) {
+    disp_acc s = disp_acc(0);
+    PS_UNROLL
+    for (int i = 0; i < 8; ++i)
+      if ((m >> i) & 1u) s += static_cast<disp_acc>(dv[i]);
+    warp_fill_store(dsp, static_cast<disp_t>(s / static_cast<disp_acc>(n)));
+  }
+}
+
+// The fill launch: a warp a tile (blockIdx.x * warps + warp, then a grid stride), landed as the split splat wrote
+// it ([B, H, ceil(W / 32)] words), 1 <= F <= kWarpFillMaxFill. Dynamic shared memory: warp_fill_smem_bytes(blockDim.x).
+template <typename img_t, typename disp_t>
+__global__ void __launch_bounds__(kWarpFillThreads)
+render_warp_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t* rdisp, int64_t B, int64_t C,
+                        int64_t H, int64_t W, int F) {
+  extern __shared__ __align__(16) uint8_t warp_fill_smem[];
+  const int warps = static_cast<int>(blockDim.x / 32), warp = static_cast<int>(threadIdx.x / 32);
+  const int lane = static_cast<int>(threadIdx.x & 31);
+  uint16_t* const list = reinterpret_cast<uint16_t*>(warp_fill_smem + warp * kWarpFillSmemPerWarp);
+  uint64_t* const prev_rows = reinterpret_cast<uint64_t*>(list + kWarpFillListCap);
+  const WarpFillTiles T = warp_fill_tiles(B, H, W, F);
+  const int64_t HW = H * W, words = (W + 31) / 32, per_image = T.tiles_y * T.tiles_x;
+  pdl_wait();  // the splat launch's outputs and landed masks (a no-op unless launched as a dependent launch)
+  for (int64_t t = static_cast<int64_t>(blockIdx.x) * warps + warp; t < T.tiles;
+       t += static_cast<int64_t>(gridDim.x) * warps) {
+    const int64_t b = t / per_image, in_image = t - b * per_image;
+    const int64_t ty = in_image / T.tiles_x, tx = in_image - ty * T.tiles_x;
+    const int64_t ys = ty * T.R - F, xs = tx * T.Q - F;  // the region's first row and column
+    const int64_t y = ys + lane;                         // this lane's row
+    // the region's pixels inside the image, and the landed ones, of this lane's row
+    uint64_t inside = 0u, prev = 0u;
+    if (y >= 0 && y < H) {
+      const int lo = xs < 0 ? static_cast<int>(-xs) : 0;
+      const int hi = W - xs < 64 ? static_cast<int>(W - xs) : 64;
+      inside = warp_fill_bits(lo, hi);
+      // bits [xs, xs + 64) of the row: from its words w0 .. w0 + 2 (xs >= -F, so w0 >= -1)
+      const int64_t w0 = xs < 0 ? -1 : xs / 32;
+      const int s = static_cast<int>(xs - 32 * w0);
+      const uint32_t* const row = landed + (b * H + y) * words;
+      uint32_t wd[3];
+      PS_UNROLL
+      for (int i = 0; i < 3; ++i) wd[i] = w0 + i >= 0 && w0 + i < words ? row[w0 + i] : 0u;
+      const uint64_t low = (static_cast<uint64_t>(wd[1]) << 32) | wd[0];
+      prev = (s == 0 ? low : (low >> s) | (static_cast<uint64_t>(wd[2]) << (64 - s))) & inside;
+    }
+    // a tile without a hole of its own has nothing to fill
+    const uint64_t own_holes =
+        lane >= F && lane < 32 - F ? inside & ~prev & warp_fill_bits(F, 64 - F) : uint64_t{0};
+    if (__ballot_sync(0xffffffffu, own_holes != 0u) == 0u) continue;
+    for (int k = 1; k <= F; ++k) {
+      // D_k from D_(k-1) (prev): grown by one pixel along the row, then by the rows above and below
+      const uint64_t g = prev | (prev << 1) | (prev >> 1);
+      const uint64_t above = warp_fill_shfl(g, lane > 0 ? lane - 1 : 0);
+      const uint64_t below = warp_fill_shfl(g, lane < 31 ? lane + 1 : 31);
+      const uint64_t cur = (g | (lane > 0 ? above : 0u) | (lane < 31 ? below : 0u)) & inside;
+      // level k's pixels at most F - k pixels from the own tile: region rows and columns k .. end - k
+      const uint64_t todo = lane >= k && lane < 32 - k ? cur & ~prev & warp_fill_bits(k, 64 - k) : uint64_t{0};
+      const int count = warp_fill_popc(todo);
+      int incl = count;  // the warp's inclusive scan of the counts
+      PS_UNROLL
+      for (int o = 1; o < 32; o <<= 1) {
+        const int v = __shfl_sync(0xffffffffu, incl, lane >= o ? lane - o : 0);
+        if (lane >= o) incl += v;
+      }
+      const int total = __shfl_sync(0xffffffffu, incl, 31);
+      if (total == 0) break;  // no level-k pixel here: none of a later level either
+      int at = incl - count;
+      for (uint64_t m = todo; m != 0u; m &= m - 1u) list[at++] = static_cast<uint16_t>((lane << 6) | warp_fill_lowest(m));
+      prev_rows[lane] = prev;
+      __syncwarp();  // the list and the rows' D_(k-1)
+      for (int j = lane; j < total; j += 32) {
+        const int e = list[j], r = e >> 6, c = e & 63;  // 1 <= r <= 30, 1 <= c <= 62
+        const uint64_t up = prev_rows[r - 1] >> (c - 1), mid = prev_rows[r] >> (c - 1),
+                       down = prev_rows[r + 1] >> (c - 1);
+        const uint32_t m = static_cast<uint32_t>((up & 7u) | ((mid & 1u) << 3) | (((mid >> 2) & 1u) << 4) |
+                                                 ((down & 7u) << 5));
+        const int n = popcount8(m);
+        const int64_t at_px = (ys + r) * W + (xs + c);  // the pixel's place in a plane
+        disp_t* const dsp = rdisp + b * HW + at_px;
+        auto planes = [&](auto np) {
+          constexpr int NP = decltype(np)::value;
+          if constexpr (NP > 0) {
+            img_t* img[NP];
+            PS_UNROLL
+            for (int q = 0; q < NP; ++q) img[q] = out + (b * C + q) * HW + at_px;
+            warp_fill_round<NP, true>(img, dsp, W, m, n);
+          } else if (C == 0) {  // the disparity alone
+            img_t* none[1] = {nullptr};
+            warp_fill_round<0, true>(none, dsp, W, m, n);
+          } else {  // rounds of NB planes, the disparity with the first, the last planes one at a time
+            constexpr int NB = 4;
+            int64_t c0 = 0;
+            for (; c0 + NB <= C; c0 += NB) {
+              img_t* img[NB];
+              PS_UNROLL
+              for (int q = 0; q < NB; ++q) img[q] = out + (b * C + c0 + q) * HW + at_px;
+              if (c0 == 0)
+                warp_fill_round<NB, true>(img, dsp, W, m, n);
+              else
+                warp_fill_round<NB, false>(img, dsp, W, m, n);
+            }
+            for (; c0 < C; ++c0) {
+              img_t* one[1] = {out + (b * C + c0) * HW + at_px};
+              if (c0 == 0)
+                warp_fill_round<1, true>(one, dsp, W, m, n);
+              else
+                warp_fill_round<1, false>(one, dsp, W, m, n);
+            }
+          }
+        };
+        if (C == 3)
+          planes(std::integral_constant<int, 3>{});
+        else if (C == 1)
+          planes(std::integral_constant<int, 1>{});
+        else
+          planes(std::integral_constant<int, 0>{});
+      }
+      __syncwarp();  // this pass's values before the next pass reads them, and the list before it is rewritten
+      prev = cur;
+    }
+  }
+}
+
+}  // namespace pseudostereo

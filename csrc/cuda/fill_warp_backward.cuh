@@ -1,0 +1,396 @@
+// The warp backward (PSEUDOSTEREO_CUDA_SPLIT_FILL=warp with the split backward, launch.cuh): the transposed fill
+// in two launches, render_warp_terms_kernel (a warp a tile: the levels, the term passes and the extra gradients of
+// the tile's landed pixels next to a hole) and render_warp_gather_kernel (a block a row: every source's sum), the
+// second a programmatic dependent launch of the first that loads its inputs before it waits.
+//
+// The terms are render_common.h's term form (fill_backward_term): pass k = F .. 1 stores, at each level-k pixel q,
+// T[q] = (grad[q] + the sum of T over q's level-(k+1) neighbours) x 1 / (q's level-(k-1) neighbours), and a landed
+// pixel next to a hole (an edge pixel) gets the extra gradient E = the sum of T over its level-1 neighbours, which
+// is what gather_backward_term_pixel adds at a source whose target it is. A tile is R = 32 - 4F own rows by 32 own
+// columns (one word of a row's mask), in a region with 2F more on each side: 32 rows, a lane a row, 32 + 4F <= 60
+// columns, one 64-bit mask a row. A term of a pixel at most k from the own tile is needed (the chains to an own
+// edge pixel are k long), and its levels, counts and neighbours then lie at most k + 1 from the tile, where the
+// levels up to F are exact with a halo of 2F (fill_warp.cuh's reading of the halo). As in the warp fill, the terms
+// live in a scratch plane per image plane, every tile stores the terms it computes, own or halo (several tiles may
+// store the same bits to one place, with relaxed accesses), and reads only terms it stored itself.
+//
+// Each tile also writes, for its own pixels, two masks in [B, H, ceil(W / 32)] words: the edge pixels (their E is in
+// the scratch at their place) and the fallback pixels (holes beyond F levels, which took the source pixel at their
+// place). The gather then needs no levels: a source's target gradient, plus E where the target is an edge pixel,
+// plus its own gradient where its place is a fallback pixel, in gather_sum's order.
+#pragma once
+
+#include <ATen/OpMathType.h>
+
+#include <cstdint>
+#include <type_traits>
+
+#include "cuda/fill_warp.cuh"
+#include "render_common.h"
+
+namespace pseudostereo {
+
+constexpr int kWarpBackwardMaxFill = 7;  // R = 32 - 4F >= 4 own rows
+// a pass lists at most (R + 2k) x (32 + 2k) <= (32 - 2F) (32 + 2F) < 1024 pixels (k <= F), the edge list at most R x 32
+constexpr int kWarpBackwardListCap = 1024;
+// a warp's shared memory: its list and its rows' masks D_0 .. D_F (and the holes) of the region
+constexpr size_t kWarpBackwardSmemPerWarp =
+    kWarpBackwardListCap * sizeof(uint16_t) + (kWarpBackwardMaxFill + 2) * 32 * sizeof(uint64_t);
+
+struct WarpBackwardTiles {
+  int F, R, halo;
+  int64_t tiles_y, tiles_x, tiles;
+};
+PS_HD WarpBackwardTiles warp_backward_tiles(int64_t B, int64_t H, int64_t W, int F) {
+  const int R = 32 - 4 * F;
+  const int64_t ty = (H + R - 1) / R, tx = (W + 31) / 32;
+  return {F, R, 2 * F, ty, tx, B * ty * tx};
+}
+PS_HD size_t warp_backward_smem_bytes(int threads) {
+  return static_cast<size_t>(threads / 32) * kWarpBackwardSmemPerWarp;
+}
+
+// The 8-neighbour mask (render_common.h's order) of region pixel (r, c) in the rows' masks m[r - 1 .. r + 1]
+// (1 <= r <= 30, 1 <= c <= 62).
+PS_HD uint32_t warp_neighbours(const uint64_t* m, int r, int c) {
+  const uint64_t up = m[r - 1] >> (c - 1), mid = m[r] >> (c - 1), down = m[r + 1] >> (c - 1);
+  return static_cast<uint32_t>((up & 7u) | ((mid & 1u) << 3) | (((mid >> 2) & 1u) << 4) | ((down & 7u) << 5));
+}
+
+// The warp's list of the bits of `todo` (each lane its region row's), row-major, at list[0 .. total); returns
+// total (the same in every lane). Ends with __syncwarp, so the list is visible to every lane.
+__device__ __forceinline__ int warp_list(uint64_t todo, uint16_t* list, int lane) {
+  const int count = warp_fill_popc(todo);
+  int incl = count;
+  PS_UNROLL
+  for (int o = 1; o < 32; o <<= 1) {
+    const int v = __shfl_sync(0xffffffffu, incl, lane >= o ? lane - o : 0);
+    if (lane >= o) incl += v;
+  }
+  const int total = __shfl_sync(0xffffffffu, incl, 31);
+  int at = incl - count;
+  for (uint64_t m = todo; m != 0u; m &= m - 1u) list[at++] = static_cast<uint16_t>((lane << 6) | warp_fill_lowest(m));
+  __syncwarp();
+  return total;
+}
+
+// The term of one pixel for NB image planes (img: grad at the pixel, ti: its term) and, with kDisp, the disparity
+// plane (gd, td), fill_backward_term's arithmetic: every load first (the gradient and the terms above), then the sums
+// in neighbour order.
+template <int NB, bool kDisp, typename img_t, typename disp_t, typename img_acc, typename disp_acc>
+__device__ __forceinline__ void warp_term_round(const img_t* const (&img)[NB > 0 ? NB : 1],
+                                                img_acc* const (&ti)[NB > 0 ? NB : 1], const disp_t* gd, disp_acc* td,
+                                                int64_t W, uint32_t above, img_acc wi, disp_acc wd) {
+  img_acc g[NB > 0 ? NB : 1], a[NB > 0 ? NB : 1][8];
+  disp_acc gdv = disp_acc(0), ad[8];
+  PS_UNROLL
+  for (int q = 0; q < NB; ++q) g[q] = static_cast<img_acc>(img[q][0]);
+  if (kDisp) gdv = static_cast<disp_acc>(gd[0]);
+  PS_UNROLL
+  for (int i = 0; i < 8; ++i) {
+    const bool on = ((above >> i) & 1u) != 0u;
+    const int64_t o = nb_dy(i) * W + nb_dx(i);
+    PS_UNROLL
+    for (int q = 0; q < NB; ++q) a[q][i] = on ? warp_fill_load(ti[q] + o) : img_acc(0);
+    if (kDisp) ad[i] = on ? warp_fill_load(td + o) : disp_acc(0);
+  }
+  PS_UNROLL
+  for (int q = 0; q < NB; ++q) {
+    img_acc v = g[q];
+    if (above != 0u) {
+      img_acc s = img_acc(0);
+      PS_UNROLL
+      for (int i = 0; i < 8; ++i)
+        if ((above >> i) & 1u) s += a[q][i];
+      v += s;
+    }
+    warp_fill_store(ti[q], v * wi);
+  }
+  if (kDisp) {
+    disp_acc v = gdv;
+    if (above != 0u) {
+      disp_acc s = disp_acc(0);
+      PS_UNROLL
+      for (int i = 0; i < 8; ++i)
+        if ((above >> i) & 1u) s += ad[i];
+      v += s;
+    }
+    warp_fill_store(td, v * wd);
+  }
+}
+
+// The extra gradient of one edge pixel: the sum of the terms at its level-1 neighbours m, for NB image planes at
+// ti (each the pixel's place in its term plane) and, with kDisp, the disparity's at td, stored at the pixel.
+template <int NB, bool kDisp, typename img_acc, typename disp_acc>
+__device__ __forceinline__ void warp_extra_round(img_acc* const (&ti)[NB > 0 ? NB : 1], disp_acc* td, int64_t W,
+                                                 uint32_t m) {
+  img_acc a[NB > 0 ? NB : 1][8];
+  disp_acc ad[8];
+  PS_UNROLL
+  for (int i = 0; i < 8; ++i) {
+    const bool on = ((m >> i) & 1u) != 0u;
+    const int64_t o = nb_dy(i) * W + nb_dx(i);
+    PS_UNROLL
+    for (int q = 0; q < NB; ++q) a[q][i] = on ? warp_fill_load(ti[q] + o) : img_acc(0);
+    if (kDisp) ad[i] = on ? warp_fill_load(td + o) : disp_acc(0);
+  }
+  PS_UNROLL
+  for (int q = 0; q < NB; ++q) {
+    img_acc s = img_acc(0);
+    PS_UNROLL
+    for (int i = 0; i < 8; ++i)
+      if ((m >> i) & 1u) s += a[q][i];
+    warp_fill_store(ti[q], s);
+  }
+  if (kDisp) {
+    disp_acc s = disp_acc(0);
+    PS_UNROLL
+    for (int i = 0; i < 8; ++i)
+      if ((m >> i) & 1u) s += ad[i];
+    warp_fill_store(td, s);
+  }
+}
+
+// f(NB, kDisp, c0) over the rounds of a pixel's planes: for C == 3 and C == 1 all planes in one round (np:
+// std::integral_constant<int, C>), for C == 0 the disparity alone, else rounds of 4 planes and the last planes one
+// at a time, the disparity with the first round.
+template <typename Round>
+__device__ __forceinline__ void warp_plane_rounds(int64_t C, const Round& round) {
+  if (C == 3) {
+    round(std::integral_constant<int, 3>{}, std::true_type{}, int64_t{0});
+  } else if (C == 1) {
+    round(std::integral_constant<int, 1>{}, std::true_type{}, int64_t{0});
+  } else if (C == 0) {
+    round(std::integral_constant<int, 0>{}, std::true_type{}, int64_t{0});
+  } else {
+    int64_t c0 = 0;
+    for (; c0 + 4 <= C; c0 += 4) {
+      if (c0 == 0)
+        round(std::integral_constant<int, 4>{}, std::true_type{}, c0);
+      else
+        round(std::integral_constant<int, 4>{}, std::false_type{}, c0);
+    }
+    for (; c0 < C; ++c0) {
+      if (c0 == 0)
+        round(std::integral_constant<int, 1>{}, std::true_type{}, c0);
+      else
+        round(std::integral_constant<int, 1>{}, std::false_type{}, c0);
+    }
+  }
+}
+
+// The term launch: a warp a tile (blockIdx.x * warps + warp, then a grid stride), 1 <= F <= kWarpBackwardMaxFill.
+// term [B, C, H, W] and term_d [B, 1, H, W] in the accumulation types: only entries written here are read (here and by
+// the gather). edge_out, fallback_out: [B, H, ceil(W / 32)] words, every word written. Dynamic shared memory:
+// warp_backward_smem_bytes(blockDim.x).
+template <typename img_t, typename disp_t>
+__global__ void __launch_bounds__(kWarpFillThreads)
+render_warp_terms_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                         const bool* __restrict__ hole, at::opmath_type<img_t>* term,
+                         at::opmath_type<disp_t>* term_d, uint32_t* __restrict__ edge_out,
+                         uint32_t* __restrict__ fallback_out, int64_t B, int64_t C, int64_t H, int64_t W, int F) {
+  using img_acc = at::opmath_type<img_t>;
+  using disp_acc = at::opmath_type<disp_t>;
+  extern __shared__ __align__(16) uint8_t warp_fill_smem[];
+  const int warps = static_cast<int>(blockDim.x / 32), warp = static_cast<int>(threadIdx.x / 32);
+  const int lane = static_cast<int>(threadIdx.x & 31);
+  uint16_t* const list = reinterpret_cast<uint16_t*>(warp_fill_smem + warp * kWarpBackwardSmemPerWarp);
+  uint64_t* const rows = reinterpret_cast<uint64_t*>(list + kWarpBackwardListCap);  // D_k of row r at rows[32 k + r]
+  uint64_t* const holes = rows + 32 * (kWarpBackwardMaxFill + 1);              // the holes of row r at holes[r]
+  const WarpBackwardTiles T = warp_backward_tiles(B, H, W, F);
+  const int halo = T.halo, width = 32 + 2 * T.halo;  // the region's columns
+  const int64_t HW = H * W, words = (W + 31) / 32, per_image = T.tiles_y * T.tiles_x;
+  pdl_launch_dependents();  // the gather loads its inputs, then waits for this launch's end
+  for (int64_t t = static_cast<int64_t>(blockIdx.x) * warps + warp; t < T.tiles;
+       t += static_cast<int64_t>(gridDim.x) * warps) {
+    const int64_t b = t / per_image, in_image = t - b * per_image;
+    const int64_t ty = in_image / T.tiles_x, tx = in_image - ty * T.tiles_x;
+    const int64_t ys = ty * T.R - halo, xs = 32 * tx - halo;  // the region's first row and column
+    const int64_t y = ys + lane;
+    uint64_t inside = 0u, landed = 0u;
+    if (y >= 0 && y < H) {
+      const int lo = xs < 0 ? static_cast<int>(-xs) : 0;
+      const int hi = W - xs < width ? static_cast<int>(W - xs) : width;
+      inside = warp_fill_bits(lo, hi);
+      const bool* const hrow = hole + b * HW + y * W + xs;  // (at region column 0; read only at lo .. hi - 1)
+      bool h[64];  // (every column a region may have)
+      PS_UNROLL
+      for (int c = 0; c < 64; ++c) h[c] = c < width && c >= lo && c < hi ? hrow[c] : true;
+      PS_UNROLL
+      for (int c = 0; c < 64; ++c)
+        if (!h[c]) landed |= uint64_t{1} << c;
+    }
+    const uint64_t hole_bits = inside & ~landed;
+    // the own pixels: rows halo .. halo + R - 1 (within the image), columns halo .. halo + 31
+    const bool own_row = lane >= halo && lane < halo + T.R && y < H;
+    const uint64_t own_cols = warp_fill_bits(halo, halo + 32);
+    // D_1 .. D_F (D_0 the landed pixels); rows[32 k + lane] = D_k of this lane's row
+    rows[lane] = landed;
+    holes[lane] = hole_bits;
+    uint64_t prev = landed;
+    for (int k = 1; k <= F; ++k) {
+      const uint64_t g = prev | (prev << 1) | (prev >> 1);
+      const uint64_t above = warp_fill_shfl(g, lane > 0 ? lane - 1 : 0);
+      const uint64_t below = warp_fill_shfl(g, lane < 31 ? lane + 1 : 31);
+      prev = (g | (lane > 0 ? above : 0u) | (lane < 31 ? below : 0u)) & inside;
+      rows[32 * k + lane] = prev;
+    }
+    // the own edge pixels (landed, a hole among their 8 neighbours) and fallback pixels (holes beyond D_F)
+    const uint64_t gh = hole_bits | (hole_bits << 1) | (hole_bits >> 1);
+    const uint64_t gh_up = warp_fill_shfl(gh, lane > 0 ? lane - 1 : 0);
+    const uint64_t gh_down = warp_fill_shfl(gh, lane < 31 ? lane + 1 : 31);
+    const uint64_t near = gh | (lane > 0 ? gh_up : 0u) | (lane < 31 ? gh_down : 0u);
+    const uint64_t edge = own_row ? landed & near & own_cols : uint64_t{0};
+    if (own_row) {
+      const int64_t at = (b * H + y) * words + tx;
+      edge_out[at] = static_cast<uint32_t>(edge >> halo);
+      fallback_out[at] = static_cast<uint32_t>((hole_bits & ~prev & own_cols) >> halo);
+    }
+    if (__ballot_sync(0xffffffffu, edge != 0u) == 0u) continue;  // no own pixel takes a term: nothing to sum
+    __syncwarp();  // the rows' masks
+    // the passes k = F .. 1: the level-k pixels at most k from the own tile
+    for (int k = F; k >= 1; --k) {
+      const uint64_t level_k = rows[32 * k + lane] & ~rows[32 * (k - 1) + lane];
+      const int lo = halo - k, hi_r = halo + T.R + k;
+      const uint64_t todo = lane >= lo && lane < hi_r ? level_k & warp_fill_bits(lo, halo + 32 + k) : uint64_t{0};
+      const int total = warp_list(todo, list, lane);
+      for (int j = lane; j < total; j += 32) {
+        const int e = list[j], r = e >> 6, c = e & 63;
+        const uint32_t below = warp_neighbours(rows + 32 * (k - 1), r, c);
+        uint32_t above = 0u;
+        if (k < F) {
+          const uint32_t in_next = warp_neighbours(rows + 32 * (k + 1), r, c);
+          const uint32_t in_k = warp_neighbours(rows + 32 * k, r, c);
+          above = in_next & ~in_k;
+        }
+        const int n = popcount8(below);
+        const img_acc wi = img_acc(1) / static_cast<img_acc>(n);
+        const disp_acc wd = disp_acc(1) / static_cast<disp_acc>(n);
+        const int64_t at_px = (ys + r) * W + (xs + c);
+        warp_plane_rounds(C, [&](auto nb, auto with_disp, int64_t c0) {
+          constexpr int NB = decltype(nb)::value;
+          constexpr int NA = NB > 0 ? NB : 1;
+          const img_t* gi[NA];
+          img_acc* ti[NA];
+          PS_UNROLL
+          for (int q = 0; q < NA; ++q) {
+            const int64_t plane = b * C + (NB > 0 ? c0 + q : 0);
+            gi[q] = grad + plane * HW + at_px;
+            ti[q] = term + plane * HW + at_px;
+          }
+          warp_term_round<NB, decltype(with_disp)::value>(gi, ti, grad_d + b * HW + at_px,
+                                                          term_d + b * HW + at_px, W, above, wi, wd);
+        });
+      }
+      __syncwarp();  // this pass's terms before the next pass reads them, the list before it is rewritten
+    }
+    // the own edge pixels' extra gradients, from the level-1 terms (an edge pixel's level-1 neighbours are its holes)
+    const int total = warp_list(edge, list, lane);
+    for (int j = lane; j < total; j += 32) {
+      const int e = list[j], r = e >> 6, c = e & 63;
+      const uint32_t m = warp_neighbours(holes, r, c);
+      const int64_t at_px = (ys + r) * W + (xs + c);
+      warp_plane_rounds(C, [&](auto nb, auto with_disp, int64_t c0) {
+        constexpr int NB = decltype(nb)::value;
+        constexpr int NA = NB > 0 ? NB : 1;
+        img_acc* ti[NA];
+        PS_UNROLL
+        for (int q = 0; q < NA; ++q) ti[q] = term + (b * C + (NB > 0 ? c0 + q : 0)) * HW + at_px;
+        warp_extra_round<NB, decltype(with_disp)::value>(ti, term_d + b * HW + at_px, W, m);
+      });
+    }
+    __syncwarp();  // the list before the next tile rewrites it
+  }
+}
+
+constexpr int kWarpGatherThreads = 256;
+constexpr int kWarpGatherBatch = 2;  // columns a thread loads at once
+
+// The gather launch, after render_warp_terms_kernel (a programmatic dependent launch of it where the device has
+// them): a block a row (then a grid stride over the B * H rows), a thread kWarpGatherBatch columns at a time. A
+// source's valid bit, disparity and target gradient are loaded before pdl_wait (inputs of the op, not written by the
+// term launch), the masks and extra gradients after it; gather_sum's arithmetic in every plane.
+template <typename img_t, typename disp_t>
+__global__ void __launch_bounds__(kWarpGatherThreads, 4)
+render_warp_gather_kernel(const img_t* __restrict__ grad, const disp_t* __restrict__ grad_d,
+                          const disp_t* __restrict__ disp, const bool* __restrict__ valid,
+                          const at::opmath_type<img_t>* term, const at::opmath_type<disp_t>* term_d,
+                          const uint32_t* edge, const uint32_t* fallback, img_t* __restrict__ gimg,
+                          disp_t* __restrict__ gdisp, int64_t B, int64_t C, int64_t H, int64_t W, float baseline,
+                          int F) {
+  using img_acc = at::opmath_type<img_t>;
+  using disp_acc = at::opmath_type<disp_t>;
+  const int64_t HW = H * W, words = (W + 31) / 32;
+  const int Wc = static_cast<int>(W);
+  for (int64_t row = blockIdx.x; row < B * H; row += gridDim.x) {
+    const int64_t b = row / H, y = row - b * H;
+    const int64_t at = row * W;  // the row in a [B, 1, H, W] tensor
+    const bool* const vrow = valid + at;
+    const disp_t* const drow = disp + at;
+    const uint32_t* const erow = edge + row * words;
+    const uint32_t* const frow = fallback + row * words;
+    for (int x0 = static_cast<int>(threadIdx.x); x0 < Wc; x0 += static_cast<int>(blockDim.x) * kWarpGatherBatch) {
+      int xu[kWarpGatherBatch], tu[kWarpGatherBatch];
+      PS_UNROLL
+      for (int u = 0; u < kWarpGatherBatch; ++u) {
+        xu[u] = x0 + static_cast<int>(blockDim.x) * u;
+        const bool in = xu[u] < Wc;
+        const bool ok = in && vrow[xu[u]];
+        const float d = in ? static_cast<float>(drow[xu[u]]) : 0.f;
+        tu[u] = ok ? static_cast<int>(target_column(xu[u], baseline, d, W)) : -1;
+      }
+      auto round = [&](auto nb, auto with_disp, int64_t c0) {
+        constexpr int NB = decltype(nb)::value;
+        constexpr int NA = NB > 0 ? NB : 1;
+        constexpr bool kDisp = decltype(with_disp)::value;
+        const img_t* gp[NA];
+        const img_acc* tp[NA];
+        img_t* op[NA];
+        PS_UNROLL
+        for (int q = 0; q < NA; ++q) {
+          const int64_t plane = b * C + (NB > 0 ? c0 + q : 0);
+          gp[q] = grad + plane * HW + y * W;
+          tp[q] = term + plane * HW + y * W;
+          op[q] = gimg + plane * HW + y * W;
+        }
+        img_t gq[kWarpGatherBatch][NA];
+        disp_t gqd[kWarpGatherBatch];
+        PS_UNROLL
+        for (int u = 0; u < kWarpGatherBatch; ++u) {
+          const bool won = tu[u] >= 0;
+          PS_UNROLL
+          for (int q = 0; q < NB; ++q) gq[u][q] = won ? gp[q][tu[u]] : img_t(0);
+          if (kDisp) gqd[u] = won ? grad_d[at + tu[u]] : disp_t(0);
+        }
+        pdl_wait();  // the term launch's masks and extra gradients (a no-op once it has returned)
+        PS_UNROLL
+        for (int u = 0; u < kWarpGatherBatch; ++u) {
+          const int x = xu[u], tt = tu[u];
+          if (x >= Wc) continue;
+          const bool won = tt >= 0;
+          const bool ext = won && ((erow[tt >> 5] >> (tt & 31)) & 1u) != 0u;
+          const bool fb = ((frow[x >> 5] >> (x & 31)) & 1u) != 0u;
+          img_acc eq[NA], own[NA];
+          PS_UNROLL
+          for (int q = 0; q < NB; ++q) {
+            eq[q] = ext ? tp[q][tt] : img_acc(0);
+            own[q] = fb ? static_cast<img_acc>(gp[q][x]) : img_acc(0);
+          }
+          disp_acc eqd = disp_acc(0), ownd = disp_acc(0);
+          if (kDisp) {
+            eqd = ext ? term_d[at + tt] : disp_acc(0);
+            ownd = fb ? static_cast<disp_acc>(grad_d[at + x]) : disp_acc(0);
+          }
+          PS_UNROLL
+          for (int q = 0; q < NB; ++q)
+            op[q][x] = static_cast<img_t>(gather_sum(won, static_cast<img_acc>(gq[u][q]), ext, eq[q], fb, own[q]));
+          if (kDisp)
+            gdisp[at + x] = static_cast<disp_t>(gather_sum(won, static_cast<disp_acc>(gqd[u]), ext, eqd, fb, ownd));
+        }
+      };
+      warp_plane_rounds(C, round);
+    }
+  }
+}
+
+}  // namespace pseudostereo
