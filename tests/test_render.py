@@ -772,13 +772,14 @@ def test_cuda_split_warp_fill_is_bitwise_group(case, splat, monkeypatch):
 @pytest.mark.parametrize("shape, fill_iters", [((2, 3, 64, 2048), 2), ((2, 3, 64, 2048), 4), ((1, 3, 40, 333), 8),
                                                ((1, 2, 6, 40000), 4)])
 def test_cuda_split_warp_fill_dense_levels_and_wide_rows(shape, fill_iters, monkeypatch):
-    """The warp fill where most pixels are holes of every level (stretched_render_inputs: lists of several entries
+    """The warp fill where many pixels are holes of every level (stretched_render_inputs: lists of several entries
     a lane) and at W = 40000 (no width limit of its own): split with the warp fill equals the band fill (where that
     runs) and group bitwise, and all equal the CPU kernel."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     image, disp = stretched_render_inputs(*shape, "cuda")
-    assert kernel(image, disp, 1.0, fill_iters)[2].float().mean() > 0.5
+    # (half the rows' targets are holes; at W = 40000 the rows sent by 1e4 keep three quarters of theirs)
+    assert kernel(image, disp, 1.0, fill_iters)[2].float().mean() > 0.4
     results = []
     for m, fill in (("group", ""), ("split", "warp"), ("split", "band")):
         if fill == "band" and shape[3] > 2048:
