@@ -315,19 +315,19 @@ def test_emulated_split_forward_rows_splat(harness, case, fill_rows):
     assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, 0, fill_rows, 256, 0, True, -1), ref)
 
 
-@pytest.mark.parametrize("rows_splat, threads", [(False, 256), (True, 64)])
+@pytest.mark.parametrize("rows_splat, slots", [(False, True), (True, False)])
 @pytest.mark.parametrize("case", range(len(CASES)))
-def test_emulated_split_warp_fill_matches_cpu_kernel(harness, case, rows_splat, threads):
-    """The split forward with the warp fill (fill_warp.cuh: a warp a tile of 32 - 2F rows by 64 - 2F columns, its
-    levels from 64-bit row masks and shuffles, its passes over warp-scanned lists, the values between passes in the
-    outputs), after either splat, bitwise against the CPU kernel; with 64 threads a block's two warps take the
-    tiles in turn. Outputs start as NaN and the landed masks as all ones."""
+def test_emulated_split_warp_fill_matches_cpu_kernel(harness, case, rows_splat, slots):
+    """The split forward with the warp fill (fill_warp.cuh: a block of two warps a tile of 32 - 2F rows by 64 - 2F
+    columns, its levels from 64-bit row masks and shuffles, its passes over warp-scanned lists, the values between
+    passes in the outputs and, with slots, in shared memory), after either splat, bitwise against the CPU kernel.
+    The block takes the tiles in turn. Outputs start as NaN and the landed masks as all ones."""
     shape, kind, baseline, fill_iters, dtype = CASES[case]
     if not 1 <= fill_iters <= 8:
         pytest.skip("the warp fill serves fill_iters 1 to 8 (0 runs the fused forward)")
     image, disp = random_render_inputs(*shape, seed=case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    assert_forward_bitwise(harness.fwd_split_warp(image, disp, baseline, fill_iters, 0, rows_splat, threads), ref)
+    assert_forward_bitwise(harness.fwd_split_warp(image, disp, baseline, fill_iters, 0, rows_splat, slots), ref)
 
 
 # Where the warp fill's tiles meet: halos across tiles on every side (W and H several tiles, not multiples of them),
@@ -348,7 +348,8 @@ def test_emulated_split_warp_fill_tiles(harness, case):
     shape, kind, baseline, fill_iters, dtype = WARP_FILL_CASES[case]
     image, disp = random_render_inputs(*shape, seed=200 + case, kind=kind, dtype=dtype)
     ref = torch.ops.pseudostereo.render(image, disp, baseline, fill_iters)
-    assert_forward_bitwise(harness.fwd_split_warp(image, disp, baseline, fill_iters, 3, False, 256), ref)
+    assert_forward_bitwise(harness.fwd_split_warp(image, disp, baseline, fill_iters, 3, False, True), ref)
+    assert_forward_bitwise(harness.fwd_split_warp(image, disp, baseline, fill_iters, 3, False, False), ref)
 
 
 # Rows longer than one batch of the fused forward's splat (32 lanes x kFusedForwardKeyBatch = 512 columns of
@@ -370,7 +371,7 @@ def test_emulated_fused_forward_wide_rows(harness, case, rows):
     assert_forward_bitwise(harness.fwd_fused(image, disp, baseline, fill_iters, rows), ref)
     assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows, 256, 0, False, -1), ref)
     assert_forward_bitwise(harness.fwd_split(image, disp, baseline, fill_iters, rows, rows, 256, 0, True, -1), ref)
-    assert_forward_bitwise(harness.fwd_split_warp(image, disp, baseline, fill_iters, rows, rows == 0, 256), ref)
+    assert_forward_bitwise(harness.fwd_split_warp(image, disp, baseline, fill_iters, rows, rows == 0, True), ref)
 
 
 @pytest.mark.parametrize("rows", [0, 1, 3, 8])
@@ -383,19 +384,19 @@ def test_emulated_fused_backward_matches_cpu_kernel(harness, case, rows):
     assert_backward_bitwise(harness.bwd_fused(*args, rows), gref)
 
 
-@pytest.mark.parametrize("threads", [256, 64])
+@pytest.mark.parametrize("slots", [True, False])
 @pytest.mark.parametrize("case", range(len(CASES)))
-def test_emulated_warp_backward_matches_cpu_kernel(harness, case, threads):
-    """The warp backward (fill_warp_backward.cuh: a warp a tile of 32 - 4F rows by 32 columns with a halo of 2F, its
-    term passes over warp-scanned lists with the terms in a scratch plane, the edge pixels' extra gradients and the
-    edge and fallback masks; then a gather a block a row) bitwise against the CPU kernel's backward, for fill_iters
-    1 to 7; with 64 threads a block's two warps take the tiles in turn. Gradients, terms and masks start as NaN or
-    all ones."""
+def test_emulated_warp_backward_matches_cpu_kernel(harness, case, slots):
+    """The warp backward (fill_warp_backward.cuh: a block of two warps a tile of 32 - 4F rows by 32 columns with a
+    halo of 2F, its term passes over warp-scanned lists with the terms in a scratch plane and, with slots, in shared
+    memory, the edge pixels' extra gradients and the edge and fallback masks; then a gather of a few rows a block)
+    bitwise against the CPU kernel's backward, for fill_iters 1 to 7. Gradients, terms and masks start as NaN or all
+    ones."""
     shape, kind, baseline, fill_iters, dtype = CASES[case]
     if not 1 <= fill_iters <= 7:
         pytest.skip("the warp backward serves fill_iters 1 to 7")
     args, gref = backward_case(case)
-    assert_backward_bitwise(harness.bwd_split_warp(*args, threads), gref)
+    assert_backward_bitwise(harness.bwd_split_warp(*args, slots), gref)
 
 
 @pytest.mark.parametrize("case", range(len(WARP_FILL_CASES)))
@@ -405,7 +406,8 @@ def test_emulated_warp_backward_tiles(harness, case):
     if spec[3] > 7:
         spec = (*spec[:3], 7, spec[4])
     args, gref = backward_case(200 + case, spec)
-    assert_backward_bitwise(harness.bwd_split_warp(*args, 256), gref)
+    assert_backward_bitwise(harness.bwd_split_warp(*args, True), gref)
+    assert_backward_bitwise(harness.bwd_split_warp(*args, False), gref)
 
 
 # The fused backward's landed mask from 16-column slots (W a multiple of 16): rows whose last slot lies beyond W

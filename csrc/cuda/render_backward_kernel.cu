@@ -183,11 +183,11 @@ bool render_backward_fused(const at::Tensor& grad, const at::Tensor& grad_d, con
 
 // The split backward with the warp fill (PSEUDOSTEREO_CUDA_SPLIT_FILL=warp, fill_warp_backward.cuh): the term
 // launch, then the gather as its programmatic dependent launch where the device has them (cuda_pdl), for
-// 1 <= F <= kWarpBackwardMaxFill; returns false otherwise.
+// 1 <= F <= kWarpBackwardMaxFill and B * H < 2^31 (the gather's 32-bit rows); returns false otherwise.
 bool render_backward_warp(const at::Tensor& grad, const at::Tensor& grad_d, const at::Tensor& disparity,
                           const at::Tensor& hole, const at::Tensor& valid, at::Tensor& gimg, at::Tensor& gdisp,
                           double baseline, int F) {
-  if (F < 1 || F > kWarpBackwardMaxFill) return false;
+  if (F < 1 || F > kWarpBackwardMaxFill || grad.size(0) * grad.size(2) >= (int64_t{1} << 31)) return false;
   const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
   int major = 0;
   C10_CUDA_CHECK(cudaDeviceGetAttribute(&major, cudaDevAttrComputeCapabilityMajor, grad.get_device()));
@@ -209,15 +209,18 @@ bool render_backward_warp(const at::Tensor& grad, const at::Tensor& grad_d, cons
       const at::Tensor term = at::empty({B, C, H, W}, grad.options().dtype(c10::CppTypeToScalarType<img_acc>::value));
       const at::Tensor term_d =
           at::empty({B, 1, H, W}, grad_d.options().dtype(c10::CppTypeToScalarType<disp_acc>::value));
-      const int64_t tiles = warp_backward_tiles(B, H, W, F).tiles, per_block = kWarpFillThreads / 32;
-      const int64_t grid = std::min<int64_t>((tiles + per_block - 1) / per_block, int64_t(1) << 20);
-      render_warp_terms_kernel<img_t, disp_t><<<grid, kWarpFillThreads, warp_backward_smem_bytes(kWarpFillThreads),
-                                                stream>>>(
+      const int64_t tiles = warp_backward_tiles(B, H, W, F).tiles;
+      const bool slots = cuda_fill_slots() && (C == 1 || C == 3);
+      const size_t smem = warp_backward_smem_layout(C, sizeof(img_acc), sizeof(disp_acc), slots).bytes;
+      auto terms = slots ? render_warp_terms_kernel<img_t, disp_t, true> : render_warp_terms_kernel<img_t, disp_t, false>;
+      if (smem > 48 * 1024) allow_optin_smem(terms);  // (double gradients with slots)
+      terms<<<std::min<int64_t>(tiles, int64_t(1) << 20), 32 * kWarpFillTileWarps, smem, stream>>>(
           grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), hole.data_ptr<bool>(), term.data_ptr<img_acc>(),
           term_d.data_ptr<disp_acc>(), edge, fallback, B, C, H, W, F);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
       cudaLaunchConfig_t config = {};
-      config.gridDim = dim3(static_cast<unsigned>(std::min<int64_t>(B * H, int64_t(1) << 20)));
+      const int64_t rb = warp_gather_rows(W);
+      config.gridDim = dim3(static_cast<unsigned>(std::min<int64_t>((B * H + rb - 1) / rb, int64_t(1) << 20)));
       config.blockDim = dim3(static_cast<unsigned>(kWarpGatherThreads));
       config.stream = stream;
       cudaLaunchAttribute attribute = {};

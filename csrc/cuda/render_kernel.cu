@@ -261,11 +261,15 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
         }
         C10_CUDA_CHECK(cudaLaunchKernelEx(&config, kernel, args...));
       };
-      if (warp_fill) {  // a warp a tile, kWarpFillThreads / 32 tiles a block
-        const int64_t tiles = warp_fill_tiles(B, H, W, F).tiles, per_block = kWarpFillThreads / 32;
-        const int64_t grid = std::min<int64_t>((tiles + per_block - 1) / per_block, int64_t(1) << 20);
-        launch_fill(render_warp_fill_kernel<img_t, disp_t>, grid, kWarpFillThreads,
-                    warp_fill_smem_bytes(kWarpFillThreads), static_cast<const uint32_t*>(landed_p),
+      if (warp_fill) {  // a block of kWarpFillTileWarps warps a tile, with value slots for C = 1 and 3
+        const int64_t tiles = warp_fill_tiles(B, H, W, F).tiles;
+        const int64_t grid = std::min<int64_t>(tiles, int64_t(1) << 20);
+        const bool warp_slots = slots && (C == 1 || C == 3);
+        const size_t smem = warp_fill_smem_layout(C, sizeof(img_t), sizeof(disp_t), warp_slots).bytes;
+        auto kernel = warp_slots ? render_warp_fill_kernel<img_t, disp_t, true>
+                                 : render_warp_fill_kernel<img_t, disp_t, false>;
+        if (smem > 48 * 1024) allow_optin_smem(kernel);  // (double images with slots)
+        launch_fill(kernel, grid, 32 * kWarpFillTileWarps, smem, static_cast<const uint32_t*>(landed_p),
                     out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(), B, C, H, W, F);
         return;
       }

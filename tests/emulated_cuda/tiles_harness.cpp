@@ -25,7 +25,7 @@ alignas(16) unsigned char gather_smem[48 * 1024];  // fill_bits.cuh's row gather
 alignas(16) unsigned long long smem_keys[4160];    // splat.cuh's row z-buffer and won bits (W <= 4096)
 alignas(16) unsigned char band_levels[64 * 1024];  // fill_band.cuh's level map
 alignas(16) unsigned char fused_smem[512 * 1024];  // fused_forward.cuh's z-buffers, lists and masks
-alignas(16) unsigned char warp_fill_smem[8 * kWarpFillSmemPerWarp];  // fill_warp.cuh's lists and masks
+alignas(16) unsigned char warp_fill_smem[64 * 1024];  // fill_warp.cuh's and fill_warp_backward.cuh's
 
 // Blocks an SM of an H100 or H200 for a fused kernel held to `by_registers` blocks by its registers, with smem bytes
 // of dynamic shared memory: 228 KB an SM, 1 KB of it reserved per block, 227 KB the most one block may have.
@@ -497,18 +497,17 @@ std::vector<at::Tensor> fwd_split(at::Tensor image, at::Tensor disp, double base
 
 // The split forward with the warp fill (fill_warp.cuh) as render_split runs it under PSEUDOSTEREO_CUDA_SPLIT_FILL=warp:
 // the splat as fwd_split's (bands of `rows` own rows, or rows_splat), then render_warp_fill_kernel as one block of
-// `threads` threads (its warps take the tiles in turn). Outputs start as NaN and the landed masks as all ones, as in
-// fwd_split.
+// kWarpFillTileWarps warps (which takes the tiles in turn), with value slots where slots and C is 1 or 3 (as the
+// launch: PSEUDOSTEREO_CUDA_FILL_SLOTS). Outputs start as NaN and the landed masks as all ones, as in fwd_split.
 std::vector<at::Tensor> fwd_split_warp(at::Tensor image, at::Tensor disp, double baseline, int64_t fill_iters,
-                                       int64_t rows, bool rows_splat, int64_t threads) {
+                                       int64_t rows, bool rows_splat, bool slots) {
   check_render_inputs(image, disp, baseline, fill_iters);
   image = image.contiguous();
   disp = disp.contiguous();
   const int64_t B = image.size(0), C = image.size(1), H = image.size(2), W = image.size(3);
   const int F = effective_fill_iters(fill_iters, H, W);
   TORCH_CHECK(F >= 1 && F <= kWarpFillMaxFill && W <= kFusedMaxWidth, "fwd_split_warp: outside the warp fill's range");
-  TORCH_CHECK(threads % 32 == 0 && threads >= 32 && threads <= kWarpFillThreads, "fwd_split_warp: threads");
-  TORCH_CHECK(warp_fill_smem_bytes(static_cast<int>(threads)) <= sizeof(warp_fill_smem), "fwd_split_warp: shared memory");
+  const bool warp_slots = slots && (C == 1 || C == 3);
   const FusedLaunch S = fused_launch(B, H, W, 0, rows, 132, emulated_fused_blocks_per_sm);
   TORCH_CHECK(rows_splat || S.smem <= sizeof(fused_smem), "the split splat needs ", S.smem, " bytes");
   at::Tensor out = at::full(image.sizes(), NAN, image.options());
@@ -523,9 +522,12 @@ std::vector<at::Tensor> fwd_split_warp(at::Tensor image, at::Tensor disp, double
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
       using disp_t = scalar_t;
       split_splat_emulated<img_t, disp_t>(image, disp, out, rdisp, hole, valid, landed_p, baseline, F, S, rows_splat);
-      run_block(static_cast<int>(threads), [&] {
-        render_warp_fill_kernel<img_t, disp_t>(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(), B, C, H, W,
-                                               F);
+      TORCH_CHECK(warp_fill_smem_layout(C, sizeof(img_t), sizeof(disp_t), warp_slots).bytes <= sizeof(warp_fill_smem),
+                  "fwd_split_warp: shared memory");
+      run_block(32 * kWarpFillTileWarps, [&] {
+        auto kernel = warp_slots ? render_warp_fill_kernel<img_t, disp_t, true>
+                                 : render_warp_fill_kernel<img_t, disp_t, false>;
+        kernel(landed_p, out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(), B, C, H, W, F);
       });
     });
   });
@@ -607,16 +609,15 @@ std::vector<at::Tensor> bwd_fused(at::Tensor grad, at::Tensor grad_d, at::Tensor
 }
 
 // The warp backward (fill_warp_backward.cuh) as render_backward_warp runs it: render_warp_terms_kernel as one block
-// of `threads` threads (its warps take the tiles in turn), then render_warp_gather_kernel as one block of
-// kWarpGatherThreads. The gradients and terms start as NaN and the edge and fallback masks as all ones, so an entry
-// left unwritten shows.
+// of kWarpFillTileWarps warps (which takes the tiles in turn), with term slots where slots and C is 1 or 3, then
+// render_warp_gather_kernel as one block of kWarpGatherThreads. The gradients and terms start as NaN and the edge and
+// fallback masks as all ones, so an entry left unwritten shows.
 std::vector<at::Tensor> bwd_split_warp(at::Tensor grad, at::Tensor grad_d, at::Tensor disp, at::Tensor hole,
-                                       at::Tensor valid, double baseline, int64_t fill_iters, int64_t threads) {
+                                       at::Tensor valid, double baseline, int64_t fill_iters, bool slots) {
   const int64_t B = grad.size(0), C = grad.size(1), H = grad.size(2), W = grad.size(3);
   const int F = effective_fill_iters(fill_iters, H, W);
   TORCH_CHECK(F >= 1 && F <= kWarpBackwardMaxFill, "bwd_split_warp: fill_iters ", F, " is outside its range");
-  TORCH_CHECK(threads % 32 == 0 && threads >= 32 && threads <= kWarpFillThreads, "bwd_split_warp: threads");
-  TORCH_CHECK(warp_backward_smem_bytes(static_cast<int>(threads)) <= sizeof(warp_fill_smem), "bwd_split_warp: smem");
+  const bool warp_slots = slots && (C == 1 || C == 3);
   at::Tensor gimg = at::full(grad.sizes(), NAN, grad.options());
   at::Tensor gdisp = at::full(grad_d.sizes(), NAN, grad_d.options());
   if (B * H * W == 0) return {gimg, gdisp};
@@ -630,12 +631,15 @@ std::vector<at::Tensor> bwd_split_warp(at::Tensor grad, at::Tensor grad_d, at::T
     AT_DISPATCH_FLOATING_TYPES_AND2(at::kHalf, at::kBFloat16, disp.scalar_type(), "d", [&] {
       using disp_t = scalar_t;
       using da = at::opmath_type<disp_t>;
+      TORCH_CHECK(warp_backward_smem_layout(C, sizeof(ia), sizeof(da), warp_slots).bytes <= sizeof(warp_fill_smem),
+                  "bwd_split_warp: shared memory");
       at::Tensor term = at::full({B, C, H, W}, NAN, grad.options().dtype(c10::CppTypeToScalarType<ia>::value));
       at::Tensor term_d = at::full({B, 1, H, W}, NAN, grad_d.options().dtype(c10::CppTypeToScalarType<da>::value));
-      run_block(static_cast<int>(threads), [&] {
-        render_warp_terms_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(),
-                                                hole.data_ptr<bool>(), term.data_ptr<ia>(), term_d.data_ptr<da>(),
-                                                edge, fallback, B, C, H, W, F);
+      run_block(32 * kWarpFillTileWarps, [&] {
+        auto terms = warp_slots ? render_warp_terms_kernel<img_t, disp_t, true>
+                                : render_warp_terms_kernel<img_t, disp_t, false>;
+        terms(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), hole.data_ptr<bool>(), term.data_ptr<ia>(),
+              term_d.data_ptr<da>(), edge, fallback, B, C, H, W, F);
       });
       run_block(kWarpGatherThreads, [&] {
         render_warp_gather_kernel<img_t, disp_t>(grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(),
