@@ -118,6 +118,29 @@ def test_split_splat_unknown_is_an_error(harness, monkeypatch):
             harness.split_splat(16, 2048)
 
 
+@pytest.mark.parametrize("setting", [None, "", "band", "warp"])
+def test_split_fill_by_pixels_and_setting(harness, setting, monkeypatch):
+    """The split forward's fill and backward (launch.cuh's cuda_split_warp_fill and cuda_split_warp_backward,
+    compiled for the host): unset or empty, the warp fill from 3 million pixels (B * H * W), the band fill below, and
+    fused's backward; band names the band fill and fused's backward, warp the warp fill and the warp backward at any
+    size. Another value is an error that names the variable."""
+    if setting is None:
+        monkeypatch.delenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", raising=False)
+    else:
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", setting)
+    for pixels, want in ((1, "band"), (2_998_272, "band"), (2_999_999, "band"), (3_000_000, "warp"),
+                         (33_554_432, "warp")):
+        fill, backward = harness.split_fill(pixels)
+        assert fill == (setting or want), pixels
+        assert backward == ("warp" if setting == "warp" else "fused"), pixels
+    if os.environ.get("PSEUDOSTEREO_EMULATION_SANITIZER") == "address":
+        return  # as in test_split_splat_unknown_is_an_error: a C++ throw aborts under the preloaded ASan runtime
+    for bad in ("tile", "Warp", "warp "):
+        monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", bad)
+        with pytest.raises(RuntimeError, match=f"PSEUDOSTEREO_CUDA_SPLIT_FILL must be band or warp, got '{bad}'"):
+            harness.split_fill(16)
+
+
 @pytest.mark.parametrize("setting", [None, "", "auto"])
 def test_fill_mode_auto_thresholds(harness, setting, monkeypatch):
     """The CUDA default, auto (launch.cuh's own function, compiled for the host): the forward picks split for

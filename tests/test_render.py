@@ -644,7 +644,8 @@ def test_cuda_fill_auto_picks_by_shape(setting, monkeypatch):
         rows_splat = w > 1536 or (w > 1024 and b * h < 1024)
         assert ("render_fused_kernel" in fwd) == (fwd_kind == "fused" or (fwd_kind == "split" and not rows_splat)), \
             (shape, fwd)
-        assert ("render_split_fill_kernel" in fwd) == (fwd_kind == "split"), (shape, fwd)
+        split_fill = "render_warp_fill_kernel" if b * h * w >= 3_000_000 else "render_split_fill_kernel"
+        assert (split_fill in fwd) == (fwd_kind == "split"), (shape, fwd)
         assert ("render_fused_backward_kernel" in bwd) == (bwd_kind == "fused"), (shape, bwd)
         assert ("fill_backward_term_list_kernel" in bwd) == (bwd_kind == "term"), (shape, bwd)
         assert ("::fill_backward_kernel<" in bwd) == (bwd_kind == "pixel"), (shape, bwd)
@@ -798,8 +799,9 @@ def test_cuda_split_warp_fill_dense_levels_and_wide_rows(shape, fill_iters, monk
 def test_cuda_split_fill_by_setting(monkeypatch):
     """PSEUDOSTEREO_CUDA_SPLIT_FILL picks the split forward's second launch and the split backward: band runs
     render_split_fill_kernel and the fused backward, warp render_warp_fill_kernel and the warp backward's two launches
-    (render_warp_terms_kernel, render_warp_gather_kernel) for fill_iters up to 7, the fused backward at 8 (unset or
-    empty: launch.cuh's kSplitWarpFillDefault); any other value is an error that names the variable."""
+    (render_warp_terms_kernel, render_warp_gather_kernel) for fill_iters up to 7, the fused backward at 8; unset or
+    empty, the warp fill from 3 million pixels and the fused backward. Any other value is an error that names the
+    variable."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     monkeypatch.setenv("PSEUDOSTEREO_CUDA_FILL", "split")
@@ -817,6 +819,24 @@ def test_cuda_split_fill_by_setting(monkeypatch):
         bwd = pseudostereo_kernel_names(
             lambda: torch.ops.pseudostereo.render_backward(g, gd, disp, out[2], out[3], 1.0, fill_iters))
         assert len(bwd) == len(bwd_names) and all(w in n for w, n in zip(bwd_names, bwd)), (setting, fill_iters, bwd)
+    # unset or empty: the warp fill from 3 million pixels (launch.cuh's kSplitWarpFillPixels), the band fill below,
+    # and the fused backward either way
+    for setting in (None, ""):
+        for (b, h, w), name in (((2, 40, 96), "render_split_fill_kernel"),
+                                ((1, 1464, 2048), "render_split_fill_kernel"),  # 2998272 pixels
+                                ((1, 1465, 2048), "render_warp_fill_kernel")):  # 3000320 pixels
+            if setting is None:
+                monkeypatch.delenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", raising=False)
+            else:
+                monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", setting)
+            big, big_d = random_render_inputs(b, 3, h, w, device="cuda")
+            fwd = pseudostereo_kernel_names(lambda: kernel(big, big_d, 1.0, 4))
+            assert len(fwd) == 2 and name in fwd[1], (setting, h, fwd)
+            out = kernel(big, big_d, 1.0, 4)
+            gb, gbd = torch.rand_like(big), torch.rand_like(big_d)
+            bwd = pseudostereo_kernel_names(
+                lambda: torch.ops.pseudostereo.render_backward(gb, gbd, big_d, out[2], out[3], 1.0, 4))
+            assert len(bwd) == 1 and "render_fused_backward" in bwd[0], (setting, h, bwd)
     for bad in ("tile", "WARP", "1"):
         monkeypatch.setenv("PSEUDOSTEREO_CUDA_SPLIT_FILL", bad)
         with pytest.raises(RuntimeError, match="PSEUDOSTEREO_CUDA_SPLIT_FILL must be band or warp"):

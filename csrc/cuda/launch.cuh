@@ -61,10 +61,10 @@ inline int64_t blocks_for(int64_t n, int threads = kThreads) {
 //          landed masks where fused splats its halo rows again (fused_forward.cuh, render_split_fill_kernel), for
 //          fill_iters <= 8 and W <= 65535 (else as fused; auto's forward where it was measured fastest, above);
 //          the backward runs fused's. PSEUDOSTEREO_CUDA_BAND_ROWS sets the splat's band rows,
-//          PSEUDOSTEREO_CUDA_FILL_ROWS the fill's (default: fused_band_rows's choice). With
-//          PSEUDOSTEREO_CUDA_SPLIT_FILL=warp (cuda_split_warp_fill below) the fill is a warp a tile instead
-//          (fill_warp.cuh, any W), and the backward for fill_iters <= 7 the warp backward's two launches
-//          (fill_warp_backward.cuh).
+//          PSEUDOSTEREO_CUDA_FILL_ROWS the fill's (default: fused_band_rows's choice). From 3 million pixels
+//          (or with PSEUDOSTEREO_CUDA_SPLIT_FILL=warp, cuda_split_warp_fill below) the fill is a block of two
+//          warps a tile instead (fill_warp.cuh, any W); with PSEUDOSTEREO_CUDA_SPLIT_FILL=warp the backward for
+//          fill_iters <= 7 is the warp backward's two launches (fill_warp_backward.cuh).
 // The forward and the backward choose on their own: the backward reads only the hole and valid masks, so any
 // forward pairs with any backward. Timings per variant and shape: docs/benchmarks.md. Read at every call, so
 // tests and benchmarks can switch it.
@@ -121,16 +121,30 @@ inline bool cuda_split_rows_splat(int64_t rows, int64_t W) {
 }
 
 // The split forward's fill (render_kernel.cu, render_split): render_split_fill_kernel ("band": a block a band of
-// rows, fused_forward.cuh; the split backward is then fused's) or render_warp_fill_kernel ("warp": a warp a tile,
-// fill_warp.cuh; the split backward the warp backward, fill_warp_backward.cuh, render_backward_kernel.cu).
-// PSEUDOSTEREO_CUDA_SPLIT_FILL names one; unset or empty, kSplitWarpFillDefault. Read at every call, like the mode.
-constexpr bool kSplitWarpFillDefault = false;
-inline bool cuda_split_warp_fill() {
+// rows, fused_forward.cuh) or render_warp_fill_kernel ("warp": a block of two warps a tile, fill_warp.cuh).
+// PSEUDOSTEREO_CUDA_SPLIT_FILL names one; unset or empty, warp from kSplitWarpFillPixels pixels (B * H * W), band
+// below. From the H100 sweeps of 2026-12-25 (docs/benchmarks.md, "The warp fill and the warp backward"): the warp fill
+// took 0.91-0.97x the band fill's forward at 3.7 to 33.6 million pixels (8x3x375x1242: 97.4 against 100.7 us;
+// 16x3x1024x2048: 531.1 against 559.8 us) and 1.02-1.20x at 0.13 to 2.1 million (8x3x256x512: 37.8 against 32.9 us;
+// 16x3x256x512: 58.3 against 56.3 us). Read at every call, like the mode.
+constexpr int64_t kSplitWarpFillPixels = 3000000;
+inline const char* cuda_split_fill_setting() {
   const char* v = std::getenv("PSEUDOSTEREO_CUDA_SPLIT_FILL");
-  if (v == nullptr || *v == '\0') return kSplitWarpFillDefault;
-  TORCH_CHECK(std::strcmp(v, "band") == 0 || std::strcmp(v, "warp") == 0,
+  TORCH_CHECK(v == nullptr || *v == '\0' || std::strcmp(v, "band") == 0 || std::strcmp(v, "warp") == 0,
               "PSEUDOSTEREO_CUDA_SPLIT_FILL must be band or warp, got '", v, "'");
+  return v;
+}
+inline bool cuda_split_warp_fill(int64_t pixels) {
+  const char* v = cuda_split_fill_setting();
+  if (v == nullptr || *v == '\0') return pixels >= kSplitWarpFillPixels;
   return std::strcmp(v, "warp") == 0;
+}
+// The split backward: the warp backward (fill_warp_backward.cuh, render_backward_kernel.cu) only where
+// PSEUDOSTEREO_CUDA_SPLIT_FILL is warp, else fused's: it was slower than fused's at every shape measured (1.22-2.63x
+// on an H100, 2026-12-25), and is kept as an option to time.
+inline bool cuda_split_warp_backward() {
+  const char* v = cuda_split_fill_setting();
+  return v != nullptr && std::strcmp(v, "warp") == 0;
 }
 
 // auto's range for the split forward, from the H200 sweep of 2026-12-24 on a0a381d's kernels (docs/benchmarks.md,

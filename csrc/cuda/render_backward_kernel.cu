@@ -262,8 +262,8 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   const int F = effective_fill_iters(fill_iters, H, W);
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
   FillMode mode = cuda_fill_mode(B * H, W, F, true);
-  if (mode == FillMode::kSplit) {  // the warp backward with the warp fill, else fused's
-    if (cuda_split_warp_fill() && render_backward_warp(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F))
+  if (mode == FillMode::kSplit) {  // the warp backward where PSEUDOSTEREO_CUDA_SPLIT_FILL is warp, else fused's
+    if (cuda_split_warp_backward() && render_backward_warp(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F))
       return {gimg, gdisp};
     mode = FillMode::kFused;
   }

@@ -224,7 +224,7 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
           slots ? C * sizeof(img_t) : 0, slots ? sizeof(disp_t) : 0);
       if (L.slot_cap == 0) fill = fill_with(false);
       const bool rows_splat = cuda_split_rows_splat(B * H, W);
-      const bool warp_fill = cuda_split_warp_fill() && F <= kWarpFillMaxFill;
+      const bool warp_fill = cuda_split_warp_fill(B * H * W) && F <= kWarpFillMaxFill;
       if ((!rows_splat && S.smem > static_cast<size_t>(smem_optin)) ||
           (!warp_fill && L.smem > static_cast<size_t>(smem_optin)))
         return;

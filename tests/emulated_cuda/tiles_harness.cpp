@@ -670,12 +670,18 @@ std::string fill_mode(int64_t rows, int64_t W, int F, bool backward) {
 
 // The split forward's splat launch.cuh's cuda_split_rows_splat picks, by name (from PSEUDOSTEREO_CUDA_SPLIT_SPLAT).
 std::string split_splat(int64_t rows, int64_t W) { return cuda_split_rows_splat(rows, W) ? "rows" : "band"; }
+// The split forward's fill and the split backward launch.cuh picks for a batch of `pixels` pixels, by name (from
+// PSEUDOSTEREO_CUDA_SPLIT_FILL): "warp" or "band", then "warp" or "fused".
+std::vector<std::string> split_fill(int64_t pixels) {
+  return {cuda_split_warp_fill(pixels) ? "warp" : "band", cuda_split_warp_backward() ? "warp" : "fused"};
+}
 bool pdl() { return cuda_pdl(); }
 bool fill_slots() { return cuda_fill_slots(); }
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("fill_mode", &fill_mode);
   m.def("split_splat", &split_splat);
+  m.def("split_fill", &split_fill);
   m.def("pdl", &pdl);
   m.def("fill_slots", &fill_slots);
   m.def("fwd", &fwd);
