@@ -78,8 +78,9 @@ PS_HD uint64_t warp_fill_bits(int lo, int hi) {
 }
 // Lane src's v (src in [0, 32)), for every lane of the full warp.
 __device__ __forceinline__ uint64_t warp_fill_shfl(uint64_t v, int src) {
-  const uint32_t lo = static_cast<uint32_t>(__shfl_sync(0xffffffffu, static_cast<int>(static_cast<uint32_t>(v)), src));
-  const uint32_t hi = static_cast<uint32_t>(__shfl_sync(0xffffffffu, static_cast<int>(static_cast<uint32_t>(v >> 32)), src));
+  const int lo_in = static_cast<int>(static_cast<uint32_t>(v)), hi_in = static_cast<int>(static_cast<uint32_t>(v >> 32));
+  const uint32_t lo = static_cast<uint32_t>(__shfl_sync(0xffffffffu, lo_in, src));
+  const uint32_t hi = static_cast<uint32_t>(__shfl_sync(0xffffffffu, hi_in, src));
   return (static_cast<uint64_t>(hi) << 32) | lo;
 }
 
@@ -268,7 +269,8 @@ render_warp_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t*
       const int total = __shfl_sync(0xffffffffu, incl, 31);
       if (total == 0) break;  // no level-k pixel here: none of a later level either
       int at = incl - count;
-      for (uint64_t m = todo; m != 0u; m &= m - 1u) list[at++] = static_cast<uint16_t>((lane << 6) | warp_fill_lowest(m));
+      for (uint64_t m = todo; m != 0u; m &= m - 1u)
+        list[at++] = static_cast<uint16_t>((lane << 6) | warp_fill_lowest(m));
       prev_rows[lane] = prev;
       __syncwarp();  // the list and the rows' D_(k-1)
       // this pass's slots: set k % 2, where the level fits them (the next pass then reads them)

@@ -1,7 +1,9 @@
 // The warp backward (PSEUDOSTEREO_CUDA_SPLIT_FILL=warp with the split backward, launch.cuh): the transposed fill
-// in two launches, render_warp_terms_kernel (a warp a tile: the levels, the term passes and the extra gradients of
-// the tile's landed pixels next to a hole) and render_warp_gather_kernel (a block a row: every source's sum), the
-// second a programmatic dependent launch of the first that loads its inputs before it waits.
+// in two launches, render_warp_terms_kernel (a block of two warps a tile: the levels, the term passes and the extra
+// gradients of the tile's landed pixels next to a hole) and render_warp_gather_kernel (a few rows a block: every
+// source's sum), the second a programmatic dependent launch of the first that loads its inputs before it waits.
+// Slower than the fused backward at every shape timed (docs/benchmarks.md, "The warp fill and the warp backward"), so
+// it runs only where PSEUDOSTEREO_CUDA_SPLIT_FILL=warp names it.
 //
 // The terms are render_common.h's term form (fill_backward_term): pass k = F .. 1 stores, at each level-k pixel q,
 // T[q] = (grad[q] + the sum of T over q's level-(k+1) neighbours) x 1 / (q's level-(k-1) neighbours), and a landed

@@ -12,8 +12,8 @@
 // With band, row_list_kernel and then fill_band_backward_kernel (fill_band.cuh): the term passes and the gather in
 // one launch, a block per band of rows.
 // With fused, render_fused_backward_kernel (fused_backward.cuh) does all of it in one launch, from the masks.
-// With split and PSEUDOSTEREO_CUDA_SPLIT_FILL=warp, render_warp_terms_kernel (a warp a tile: levels, term passes,
-// the edge pixels' extra gradients) and render_warp_gather_kernel (fill_warp_backward.cuh), two launches.
+// With split and PSEUDOSTEREO_CUDA_SPLIT_FILL=warp, render_warp_terms_kernel (a block of two warps a tile: levels,
+// term passes, the edge pixels' extra gradients) and render_warp_gather_kernel (fill_warp_backward.cuh).
 // With PSEUDOSTEREO_CUDA_FILL=tile (launch.cuh), fill_backward_tiles_kernel replaces 1-2 and gather_rows_kernel
 // replaces 3 (fill_tiles.cuh); with bits, fill_bits_backward_kernel replaces 1-2 and gather_rows_smem_kernel 3
 // (fill_bits.cuh; gather_rows_kernel where one plane of a row does not fit 48 KB). The results are bitwise the
@@ -212,7 +212,8 @@ bool render_backward_warp(const at::Tensor& grad, const at::Tensor& grad_d, cons
       const int64_t tiles = warp_backward_tiles(B, H, W, F).tiles;
       const bool slots = cuda_fill_slots() && (C == 1 || C == 3);
       const size_t smem = warp_backward_smem_layout(C, sizeof(img_acc), sizeof(disp_acc), slots).bytes;
-      auto terms = slots ? render_warp_terms_kernel<img_t, disp_t, true> : render_warp_terms_kernel<img_t, disp_t, false>;
+      auto terms =
+          slots ? render_warp_terms_kernel<img_t, disp_t, true> : render_warp_terms_kernel<img_t, disp_t, false>;
       if (smem > 48 * 1024) allow_optin_smem(terms);  // (double gradients with slots)
       terms<<<std::min<int64_t>(tiles, int64_t(1) << 20), 32 * kWarpFillTileWarps, smem, stream>>>(
           grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), hole.data_ptr<bool>(), term.data_ptr<img_acc>(),
@@ -263,7 +264,8 @@ std::tuple<at::Tensor, at::Tensor> render_backward_cuda(const at::Tensor& grad_r
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream();
   FillMode mode = cuda_fill_mode(B * H, W, F, true);
   if (mode == FillMode::kSplit) {  // the warp backward where PSEUDOSTEREO_CUDA_SPLIT_FILL is warp, else fused's
-    if (cuda_split_warp_backward() && render_backward_warp(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F))
+    if (cuda_split_warp_backward() &&
+        render_backward_warp(grad, grad_d, disparity, hole, valid, gimg, gdisp, baseline, F))
       return {gimg, gdisp};
     mode = FillMode::kFused;
   }

@@ -25,8 +25,8 @@
 //   With PSEUDOSTEREO_CUDA_FILL=fused, render_fused_kernel (fused_forward.cuh) does steps 1 and 2 in one launch, a
 //   block per band of rows that splats its halo rows again. With PSEUDOSTEREO_CUDA_FILL=split, the same kernel
 //   without halo rows (or, at wide rows, splat_rows_kernel) does step 1 and writes the landed masks, and
-//   render_split_fill_kernel (a block a band of rows) or render_warp_fill_kernel (fill_warp.cuh, a warp a tile;
-//   PSEUDOSTEREO_CUDA_SPLIT_FILL, launch.cuh) does step 2.
+//   render_split_fill_kernel (a block a band of rows) or, from 3 million pixels, render_warp_fill_kernel
+//   (fill_warp.cuh, a block of two warps a tile; PSEUDOSTEREO_CUDA_SPLIT_FILL, launch.cuh) does step 2.
 // The backward is in render_backward_kernel.cu (a second translation unit, so the two compile in parallel).
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
