@@ -84,6 +84,31 @@ __device__ __forceinline__ uint64_t warp_fill_shfl(uint64_t v, int src) {
   return (static_cast<uint64_t>(hi) << 32) | lo;
 }
 
+// The 8-neighbour mask (render_common.h's order) of region pixel (r, c) in the rows' masks m[r - 1 .. r + 1]
+// (1 <= r <= 30, 1 <= c <= 62).
+PS_HD uint32_t warp_neighbours(const uint64_t* m, int r, int c) {
+  const uint64_t up = m[r - 1] >> (c - 1), mid = m[r] >> (c - 1), down = m[r + 1] >> (c - 1);
+  return static_cast<uint32_t>((up & 7u) | ((mid & 1u) << 3) | (((mid >> 2) & 1u) << 4) | ((down & 7u) << 5));
+}
+
+// The warp's list of the bits of `todo` (each lane its region row's), row-major, at list[0 .. total), entries
+// row << 6 | column, through a warp scan of the rows' counts; returns total (the same in every lane). Ends with
+// __syncwarp, so the list (and whatever else the lanes stored before the call) is visible to every lane.
+__device__ __forceinline__ int warp_list(uint64_t todo, uint16_t* list, int lane) {
+  const int count = warp_fill_popc(todo);
+  int incl = count;
+  PS_UNROLL
+  for (int o = 1; o < 32; o <<= 1) {
+    const int v = __shfl_sync(0xffffffffu, incl, lane >= o ? lane - o : 0);
+    if (lane >= o) incl += v;
+  }
+  const int total = __shfl_sync(0xffffffffu, incl, 31);
+  int at = incl - count;
+  for (uint64_t m = todo; m != 0u; m &= m - 1u) list[at++] = static_cast<uint16_t>((lane << 6) | warp_fill_lowest(m));
+  __syncwarp();
+  return total;
+}
+
 // The relaxed loads and stores of the values a pass fills (see the top of the file), by their bits.
 template <int N>
 struct WarpFillBits;
@@ -133,13 +158,44 @@ inline void warp_fill_store(T* p, T v) {
 }
 #endif
 
+// The loads of a round of a pixel's planes, all issued before any sum (a pixel's chain waits for memory once a
+// round): for each neighbour i in m (render_common.h's order), image plane q's value next to at[q] (the pixel's place
+// in its plane, W the row stride) into v[q][i] and, with kDisp, the disparity plane's next to dat into dv[i]; with
+// kFromSlots instead from the previous pass's slots (slot nb[i] of neighbour i; image plane q0 + q at
+// from_img[(q0 + q) cap ..], the disparity at from_disp). A neighbour not in m reads 0. The warp fill's values and
+// the warp backward's terms (fill_warp_backward.cuh) alike.
+template <int NB, bool kDisp, bool kFromSlots, typename T, typename D, typename TP, typename DP>
+__device__ __forceinline__ void warp_round_loads(T (&v)[NB > 0 ? NB : 1][8], D (&dv)[8],
+                                                 TP const (&at)[NB > 0 ? NB : 1], DP dat, int64_t W, uint32_t m,
+                                                 const int (&nb)[8], const T* from_img, const D* from_disp, int cap,
+                                                 int q0) {
+  PS_UNROLL
+  for (int i = 0; i < 8; ++i) {
+    const bool on = ((m >> i) & 1u) != 0u;
+    const int64_t o = nb_dy(i) * W + nb_dx(i);
+    PS_UNROLL
+    for (int q = 0; q < NB; ++q) {
+      if (kFromSlots)
+        v[q][i] = on ? from_img[(q0 + q) * cap + nb[i]] : T(0);
+      else
+        v[q][i] = on ? warp_fill_load(at[q] + o) : T(0);
+    }
+    if (kDisp) {
+      if (kFromSlots)
+        dv[i] = on ? from_disp[nb[i]] : D(0);
+      else
+        dv[i] = on ? warp_fill_load(dat + o) : D(0);
+    }
+  }
+}
+
 // One round of a pixel's planes: NB image planes at img[0 .. NB) (each the pixel's place in its plane) and, with
 // kDisp, the disparity at *dsp; the neighbours in m (render_common.h's order), W the row stride. kFromSlots: the
 // neighbours' values from the value slots of the previous pass (slot nb[i] of neighbour i; image plane q at
-// from_img[q * cap ..], the disparity at from_disp), else from the outputs. Every load of the round is issued before
-// any sum (a pixel's chain waits for memory once a round), and each plane is summed in neighbour order and divided
-// by n in its opmath type, as fill_mean does; the value goes to the outputs and, with to_slot >= 0, to slot to_slot
-// of this pass (to_img, to_disp). q0: the round's first image plane (its slots' plane).
+// from_img[q * cap ..], the disparity at from_disp), else from the outputs. Every load first (warp_round_loads),
+// then each plane is summed in neighbour order and divided by n in its opmath type, as fill_mean does; the value
+// goes to the outputs and, with to_slot >= 0, to slot to_slot of this pass (to_img, to_disp). q0: the round's first
+// image plane (its slots' plane).
 template <int NB, bool kDisp, bool kFromSlots, typename img_t, typename disp_t>
 __device__ __forceinline__ void warp_fill_round(img_t* const (&img)[NB > 0 ? NB : 1], disp_t* dsp, int64_t W,
                                                 uint32_t m, int n, const int (&nb)[8], const img_t* from_img,
@@ -149,24 +205,7 @@ __device__ __forceinline__ void warp_fill_round(img_t* const (&img)[NB > 0 ? NB 
   using disp_acc = at::opmath_type<disp_t>;
   img_t v[NB > 0 ? NB : 1][8];
   disp_t dv[8];
-  PS_UNROLL
-  for (int i = 0; i < 8; ++i) {
-    const bool on = ((m >> i) & 1u) != 0u;
-    const int64_t o = nb_dy(i) * W + nb_dx(i);
-    PS_UNROLL
-    for (int q = 0; q < NB; ++q) {
-      if (kFromSlots)
-        v[q][i] = on ? from_img[(q0 + q) * cap + nb[i]] : img_t(0);
-      else
-        v[q][i] = on ? warp_fill_load(img[q] + o) : img_t(0);
-    }
-    if (kDisp) {
-      if (kFromSlots)
-        dv[i] = on ? from_disp[nb[i]] : disp_t(0);
-      else
-        dv[i] = on ? warp_fill_load(dsp + o) : disp_t(0);
-    }
-  }
+  warp_round_loads<NB, kDisp, kFromSlots>(v, dv, img, dsp, W, m, nb, from_img, from_disp, cap, q0);
   PS_UNROLL
   for (int q = 0; q < NB; ++q) {
     img_acc s = img_acc(0);
@@ -259,29 +298,15 @@ render_warp_fill_kernel(const uint32_t* __restrict__ landed, img_t* out, disp_t*
       const uint64_t cur = (g | (lane > 0 ? above : 0u) | (lane < 31 ? below : 0u)) & inside;
       // level k's pixels at most F - k pixels from the own tile: region rows and columns k .. end - k
       const uint64_t todo = lane >= k && lane < 32 - k ? cur & ~prev & warp_fill_bits(k, 64 - k) : uint64_t{0};
-      const int count = warp_fill_popc(todo);
-      int incl = count;  // the warp's inclusive scan of the counts
-      PS_UNROLL
-      for (int o = 1; o < 32; o <<= 1) {
-        const int v = __shfl_sync(0xffffffffu, incl, lane >= o ? lane - o : 0);
-        if (lane >= o) incl += v;
-      }
-      const int total = __shfl_sync(0xffffffffu, incl, 31);
-      if (total == 0) break;  // no level-k pixel here: none of a later level either
-      int at = incl - count;
-      for (uint64_t m = todo; m != 0u; m &= m - 1u)
-        list[at++] = static_cast<uint16_t>((lane << 6) | warp_fill_lowest(m));
       prev_rows[lane] = prev;
-      __syncwarp();  // the list and the rows' D_(k-1)
+      const int total = warp_list(todo, list, lane);  // (its __syncwarp also orders the rows' D_(k-1))
+      if (total == 0) break;  // no level-k pixel here: none of a later level either
       // this pass's slots: set k % 2, where the level fits them (the next pass then reads them)
       const bool to_slots = kSlots && k < F && total <= cap;
       const int from_set = (k + 1) % 2, to_set = k % 2;
       for (int j = tid; j < total; j += threads) {
         const int e = list[j], r = e >> 6, c = e & 63;  // 1 <= r <= 30, 1 <= c <= 62
-        const uint64_t up = prev_rows[r - 1] >> (c - 1), mid = prev_rows[r] >> (c - 1),
-                       down = prev_rows[r + 1] >> (c - 1);
-        const uint32_t m = static_cast<uint32_t>((up & 7u) | ((mid & 1u) << 3) | (((mid >> 2) & 1u) << 4) |
-                                                 ((down & 7u) << 5));
+        const uint32_t m = warp_neighbours(prev_rows, r, c);
         const int n = popcount8(m);
         int nb[8] = {0, 0, 0, 0, 0, 0, 0, 0};  // the neighbours' slots (kSlots, from_slots)
         if (kSlots && from_slots) {

@@ -50,30 +50,6 @@ PS_HD WarpBackwardTiles warp_backward_tiles(int64_t B, int64_t H, int64_t W, int
   return {F, R, 2 * F, ty, tx, B * ty * tx};
 }
 
-// The 8-neighbour mask (render_common.h's order) of region pixel (r, c) in the rows' masks m[r - 1 .. r + 1]
-// (1 <= r <= 30, 1 <= c <= 62).
-PS_HD uint32_t warp_neighbours(const uint64_t* m, int r, int c) {
-  const uint64_t up = m[r - 1] >> (c - 1), mid = m[r] >> (c - 1), down = m[r + 1] >> (c - 1);
-  return static_cast<uint32_t>((up & 7u) | ((mid & 1u) << 3) | (((mid >> 2) & 1u) << 4) | ((down & 7u) << 5));
-}
-
-// The warp's list of the bits of `todo` (each lane its region row's), row-major, at list[0 .. total); returns
-// total (the same in every lane). Ends with __syncwarp, so the list is visible to every lane.
-__device__ __forceinline__ int warp_list(uint64_t todo, uint16_t* list, int lane) {
-  const int count = warp_fill_popc(todo);
-  int incl = count;
-  PS_UNROLL
-  for (int o = 1; o < 32; o <<= 1) {
-    const int v = __shfl_sync(0xffffffffu, incl, lane >= o ? lane - o : 0);
-    if (lane >= o) incl += v;
-  }
-  const int total = __shfl_sync(0xffffffffu, incl, 31);
-  int at = incl - count;
-  for (uint64_t m = todo; m != 0u; m &= m - 1u) list[at++] = static_cast<uint16_t>((lane << 6) | warp_fill_lowest(m));
-  __syncwarp();
-  return total;
-}
-
 // The term of one pixel for NB image planes (img: grad at the pixel, ti: its term) and, with kDisp, the disparity
 // plane (gd, td), fill_backward_term's arithmetic: every load first (the gradient and the terms above), then the sums
 // in neighbour order. kFromSlots: the terms above from the slots of the previous pass (slot nb[i] of neighbour i;
@@ -91,24 +67,7 @@ __device__ __forceinline__ void warp_term_round(const img_t* const (&img)[NB > 0
   PS_UNROLL
   for (int q = 0; q < NB; ++q) g[q] = static_cast<img_acc>(img[q][0]);
   if (kDisp) gdv = static_cast<disp_acc>(gd[0]);
-  PS_UNROLL
-  for (int i = 0; i < 8; ++i) {
-    const bool on = ((above >> i) & 1u) != 0u;
-    const int64_t o = nb_dy(i) * W + nb_dx(i);
-    PS_UNROLL
-    for (int q = 0; q < NB; ++q) {
-      if (kFromSlots)
-        a[q][i] = on ? from_img[(q0 + q) * cap + nb[i]] : img_acc(0);
-      else
-        a[q][i] = on ? warp_fill_load(ti[q] + o) : img_acc(0);
-    }
-    if (kDisp) {
-      if (kFromSlots)
-        ad[i] = on ? from_disp[nb[i]] : disp_acc(0);
-      else
-        ad[i] = on ? warp_fill_load(td + o) : disp_acc(0);
-    }
-  }
+  warp_round_loads<NB, kDisp, kFromSlots>(a, ad, ti, td, W, above, nb, from_img, from_disp, cap, q0);
   PS_UNROLL
   for (int q = 0; q < NB; ++q) {
     img_acc v = g[q];
@@ -147,24 +106,7 @@ __device__ __forceinline__ void warp_extra_round(img_acc* const (&ti)[NB > 0 ? N
                                                  const disp_acc* from_disp, int cap, int q0) {
   img_acc a[NB > 0 ? NB : 1][8];
   disp_acc ad[8];
-  PS_UNROLL
-  for (int i = 0; i < 8; ++i) {
-    const bool on = ((m >> i) & 1u) != 0u;
-    const int64_t o = nb_dy(i) * W + nb_dx(i);
-    PS_UNROLL
-    for (int q = 0; q < NB; ++q) {
-      if (kFromSlots)
-        a[q][i] = on ? from_img[(q0 + q) * cap + nb[i]] : img_acc(0);
-      else
-        a[q][i] = on ? warp_fill_load(ti[q] + o) : img_acc(0);
-    }
-    if (kDisp) {
-      if (kFromSlots)
-        ad[i] = on ? from_disp[nb[i]] : disp_acc(0);
-      else
-        ad[i] = on ? warp_fill_load(td + o) : disp_acc(0);
-    }
-  }
+  warp_round_loads<NB, kDisp, kFromSlots>(a, ad, ti, td, W, m, nb, from_img, from_disp, cap, q0);
   PS_UNROLL
   for (int q = 0; q < NB; ++q) {
     img_acc s = img_acc(0);

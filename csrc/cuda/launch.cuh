@@ -269,6 +269,28 @@ void allow_optin_smem(Kernel kernel) {
   done.insert(key);
 }
 
+// Launches kernel<<<grid, block, smem, stream>>>(args...) as a programmatic dependent launch of the stream's previous
+// launch where `dependent` (the caller's: sm_90 and later, cuda_pdl()), else plainly. A dependent launch's blocks
+// may start before the previous launch ends and must wait in the kernel (pdl_wait, render_common.h) before they read
+// what it wrote.
+template <typename Kernel, typename... Args>
+void launch_maybe_dependent(bool dependent, Kernel kernel, int64_t grid, int block, size_t smem, cudaStream_t stream,
+                            Args... args) {
+  cudaLaunchConfig_t config = {};
+  config.gridDim = dim3(static_cast<unsigned>(grid));
+  config.blockDim = dim3(static_cast<unsigned>(block));
+  config.dynamicSmemBytes = smem;
+  config.stream = stream;
+  cudaLaunchAttribute attribute = {};
+  attribute.id = cudaLaunchAttributeProgrammaticStreamSerialization;
+  attribute.val.programmaticStreamSerializationAllowed = 1;
+  if (dependent) {
+    config.attrs = &attribute;
+    config.numAttrs = 1;
+  }
+  C10_CUDA_CHECK(cudaLaunchKernelEx(&config, kernel, args...));
+}
+
 // Blocks of `kernel` (threads a block, smem bytes of dynamic shared memory) that fit on one SM of the current
 // device, 0 beyond smem_optin. Cached per device, kernel, threads and smem: fused_band_rows asks for up to
 // kFusedMaxBandRows sizes at every launch.

@@ -219,25 +219,16 @@ bool render_backward_warp(const at::Tensor& grad, const at::Tensor& grad_d, cons
           grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(), hole.data_ptr<bool>(), term.data_ptr<img_acc>(),
           term_d.data_ptr<disp_acc>(), edge, fallback, B, C, H, W, F);
       C10_CUDA_KERNEL_LAUNCH_CHECK();
-      cudaLaunchConfig_t config = {};
       const int64_t rb = warp_gather_rows(W);
-      config.gridDim = dim3(static_cast<unsigned>(std::min<int64_t>((B * H + rb - 1) / rb, int64_t(1) << 20)));
-      config.blockDim = dim3(static_cast<unsigned>(kWarpGatherThreads));
-      config.stream = stream;
-      cudaLaunchAttribute attribute = {};
-      attribute.id = cudaLaunchAttributeProgrammaticStreamSerialization;
-      attribute.val.programmaticStreamSerializationAllowed = 1;
-      if (major >= 9 && cuda_pdl()) {
-        config.attrs = &attribute;
-        config.numAttrs = 1;
-      }
-      C10_CUDA_CHECK(cudaLaunchKernelEx(&config, render_warp_gather_kernel<img_t, disp_t>, grad.data_ptr<img_t>(),
-                                        grad_d.data_ptr<disp_t>(), disparity.data_ptr<disp_t>(), valid.data_ptr<bool>(),
-                                        static_cast<const img_acc*>(term.data_ptr<img_acc>()),
-                                        static_cast<const disp_acc*>(term_d.data_ptr<disp_acc>()),
-                                        static_cast<const uint32_t*>(edge), static_cast<const uint32_t*>(fallback),
-                                        gimg.data_ptr<img_t>(), gdisp.data_ptr<disp_t>(), B, C, H, W,
-                                        static_cast<float>(baseline), F));
+      const int64_t gather_grid = std::min<int64_t>((B * H + rb - 1) / rb, int64_t(1) << 20);
+      launch_maybe_dependent(major >= 9 && cuda_pdl(), render_warp_gather_kernel<img_t, disp_t>, gather_grid,
+                             kWarpGatherThreads, 0, stream, grad.data_ptr<img_t>(), grad_d.data_ptr<disp_t>(),
+                             disparity.data_ptr<disp_t>(), valid.data_ptr<bool>(),
+                             static_cast<const img_acc*>(term.data_ptr<img_acc>()),
+                             static_cast<const disp_acc*>(term_d.data_ptr<disp_acc>()),
+                             static_cast<const uint32_t*>(edge), static_cast<const uint32_t*>(fallback),
+                             gimg.data_ptr<img_t>(), gdisp.data_ptr<disp_t>(), B, C, H, W,
+                             static_cast<float>(baseline), F);
     });
   });
   return true;

@@ -218,13 +218,16 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
       const FusedLaunch S = fused_launch(B, H, W, 0, cuda_band_rows(), sms, [&](size_t smem) {
         return fused_blocks_per_sm(splat, kFusedThreads, smem, smem_optin);
       });
-      const FusedLaunch L = split_fill_launch(
-          B, H, W, F, cuda_fill_rows(), sms,
-          [&](size_t smem) { return fused_blocks_per_sm(fill, threads, smem, smem_optin); }, threads,
-          slots ? C * sizeof(img_t) : 0, slots ? sizeof(disp_t) : 0);
-      if (L.slot_cap == 0) fill = fill_with(false);
       const bool rows_splat = cuda_split_rows_splat(B * H, W);
       const bool warp_fill = cuda_split_warp_fill(B * H * W) && F <= kWarpFillMaxFill;
+      // the band fill's geometry (none for the warp fill)
+      const FusedLaunch L =
+          warp_fill ? FusedLaunch{}
+                    : split_fill_launch(
+                          B, H, W, F, cuda_fill_rows(), sms,
+                          [&](size_t smem) { return fused_blocks_per_sm(fill, threads, smem, smem_optin); }, threads,
+                          slots ? C * sizeof(img_t) : 0, slots ? sizeof(disp_t) : 0);
+      if (!warp_fill && L.slot_cap == 0) fill = fill_with(false);
       if ((!rows_splat && S.smem > static_cast<size_t>(smem_optin)) ||
           (!warp_fill && L.smem > static_cast<size_t>(smem_optin)))
         return;
@@ -246,21 +249,7 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
       }
       // the fill as a programmatic dependent launch where the device has them (cuda_pdl, launch.cuh): its blocks
       // wait in the kernel (pdl_wait) for the splat's writes
-      auto launch_fill = [&](auto kernel, int64_t grid, int block, size_t smem, auto... args) {
-        cudaLaunchConfig_t config = {};
-        config.gridDim = dim3(static_cast<unsigned>(grid));
-        config.blockDim = dim3(static_cast<unsigned>(block));
-        config.dynamicSmemBytes = smem;
-        config.stream = stream;
-        cudaLaunchAttribute attribute = {};
-        attribute.id = cudaLaunchAttributeProgrammaticStreamSerialization;
-        attribute.val.programmaticStreamSerializationAllowed = 1;
-        if (major >= 9 && cuda_pdl()) {
-          config.attrs = &attribute;
-          config.numAttrs = 1;
-        }
-        C10_CUDA_CHECK(cudaLaunchKernelEx(&config, kernel, args...));
-      };
+      const bool dependent = major >= 9 && cuda_pdl();
       if (warp_fill) {  // a block of kWarpFillTileWarps warps a tile, with value slots for C = 1 and 3
         const int64_t tiles = warp_fill_tiles(B, H, W, F).tiles;
         const int64_t grid = std::min<int64_t>(tiles, int64_t(1) << 20);
@@ -269,17 +258,19 @@ bool render_split(const at::Tensor& image, const at::Tensor& disparity, at::Tens
         auto kernel = warp_slots ? render_warp_fill_kernel<img_t, disp_t, true>
                                  : render_warp_fill_kernel<img_t, disp_t, false>;
         if (smem > 48 * 1024) allow_optin_smem(kernel);  // (double images with slots)
-        launch_fill(kernel, grid, 32 * kWarpFillTileWarps, smem, static_cast<const uint32_t*>(landed_p),
-                    out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(), B, C, H, W, F);
+        launch_maybe_dependent(dependent, kernel, grid, 32 * kWarpFillTileWarps, smem, stream,
+                               static_cast<const uint32_t*>(landed_p), out.data_ptr<img_t>(),
+                               rdisp.data_ptr<disp_t>(), B, C, H, W, F);
         return;
       }
       const int64_t grid = fused_grid(fill, L.smem, smem_optin, threads, L.bands, sms);
       const at::Tensor simg = at::empty({grid * 2 * (F - 1) * C * W}, image.options());
       const at::Tensor sdisp = at::empty({grid * 2 * (F - 1) * W}, disparity.options());
-      launch_fill(fill, grid, threads, L.smem, static_cast<const uint32_t*>(landed_p), out.data_ptr<img_t>(),
-                  rdisp.data_ptr<disp_t>(), simg.data_ptr<img_t>(), sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R,
-                  L.bands_per_image, L.masks_offset, L.counts_offset, L.list_cap, L.slot_cap, L.map_offset,
-                  L.slot_img_offset, L.slot_disp_offset);
+      launch_maybe_dependent(dependent, fill, grid, threads, L.smem, stream, static_cast<const uint32_t*>(landed_p),
+                             out.data_ptr<img_t>(), rdisp.data_ptr<disp_t>(), simg.data_ptr<img_t>(),
+                             sdisp.data_ptr<disp_t>(), B, C, H, W, F, L.R, L.bands_per_image, L.masks_offset,
+                             L.counts_offset, L.list_cap, L.slot_cap, L.map_offset, L.slot_img_offset,
+                             L.slot_disp_offset);
     });
   });
   return fits;
