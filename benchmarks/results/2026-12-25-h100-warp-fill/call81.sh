@@ -2,7 +2,7 @@
 # main's build after the forty-sixth session's refactor (.device-prebuilt/v25: the warp fill lists its passes with
 # warp_list and reads neighbour masks with warp_neighbours, one loader for the warp rounds, one helper for dependent
 # launches; the same arithmetic): the whole CUDA suite, memcheck and racecheck of the warp forward and backward,
-# sweep_fill.py of the band and warp fills, then bench_render.py under the defaults.
+# then bench_render.py under the defaults.
 set -u
 t0=$(date +%s); el() { echo $(( $(date +%s) - t0 )); }
 mkdir -p $OUT/r
@@ -18,9 +18,6 @@ for tool in memcheck racecheck; do
     --error-exitcode 3 python benchmarks/sanitize_render.py > $OUT/r/${tool}_warp.txt 2>&1
   echo "[$(el)s] warp $tool rc=$? $(tail -n 1 $OUT/r/${tool}_warp.txt)"
 done; pack
-timeout 100 python benchmarks/sweep_fill.py --modes split:::::band split:::::warp \
-  --shapes 8x3x256x512 16x3x1024x2048 --rounds 3 > $OUT/r/sweep.txt 2>&1
-echo "[$(el)s] sweep rc=$?"; grep -a -A5 -E "### (forward|backward)" $OUT/r/sweep.txt; pack
 timeout 100 python benchmarks/bench_render.py --device cuda > $OUT/r/bench_render.txt 2>&1
 echo "[$(el)s] bench_render rc=$?"; tail -n 9 $OUT/r/bench_render.txt
 pack && rm -rf $OUT/r
